@@ -3,7 +3,13 @@ README quotes, and says which machine it ran on.
 
 Each section is a function returning a JSON-ready dict; `SECTIONS` lists them in order.
 Figures are wall-clock measurements on whatever else the machine is doing: run on a
-quiet machine and read medians, not single runs.
+quiet machine and read medians, not single runs. The machine info includes the load
+average at the start and at the end of the run, so a loaded run can be told apart.
+
+`run_all(quick=True)` runs the same sections with fewer repeats and shorter runs
+(`QUICK`): every figure is still measured, less precisely; it is what the test of the
+command's output uses. `summary(result)` picks the figures issue 7 asks for out of the
+sections, one flat dict (the README's performance table).
 """
 
 from __future__ import annotations
@@ -22,10 +28,23 @@ from planner.scenarios import make_scenario
 from planner.simulation import SimConfig, run_simulation
 
 
+def _load_avg() -> list[float] | None:
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:  # not on this platform
+        return None
+
+
 def machine_info() -> dict:
     info = {"python": platform.python_version(), "platform": platform.platform(),
             "processor": platform.processor() or platform.machine(),
-            "cpu_count": os.cpu_count()}
+            "cpu_count": os.cpu_count(), "load_avg_start": _load_avg()}
+    try:
+        import psutil
+        info["memory_gb"] = round(psutil.virtual_memory().total / 1e9, 2)
+        info["cpu_count_physical"] = psutil.cpu_count(logical=False)
+    except (ImportError, RuntimeError, OSError):
+        pass
     try:
         with open("/proc/cpuinfo") as f:
             for line in f:
@@ -71,32 +90,32 @@ def bench_simulation(repeats: int = 3, duration_s: float = 600.0) -> dict:
     return out
 
 
-def bench_vision() -> dict:
+def bench_vision(n_frames: int = 60, min_time_s: float = 0.5) -> dict:
     """Detection + projection frames per second of each detector at 640x480 and
     1280x720, one OpenCV thread (vision.bench)."""
     from vision.bench import run_vision_bench
-    return run_vision_bench()
+    return run_vision_bench(n_frames=n_frames, min_time_s=min_time_s)
 
 
-def bench_link() -> dict:
+def bench_link(duration_s: float = 3.0) -> dict:
     """Setpoint latency (app call to vehicle receipt), rate and jitter at 20 and 50 Hz,
     and the link's CPU, through real MAVSDK to the simulated vehicle (t3p_mission.link.bench)."""
     from t3p_mission.link.bench import run_link_bench
-    return run_link_bench()
+    return run_link_bench(duration_s)
 
 
-def bench_recording() -> dict:
+def bench_recording(periods: int = 3000) -> dict:
     """CPU cost of recording one control period (all channels) and its share of one core
     at 50 Hz, file size per period, reader speed (t3p_mission.recording.bench)."""
     from t3p_mission.recording.bench import run_recording_bench
-    return run_recording_bench()
+    return run_recording_bench(periods)
 
 
-def bench_mission() -> dict:
+def bench_mission(duration_s: float = 20.0) -> dict:
     """Frame-to-setpoint latency (median, p99 ms) and setpoint rate and jitter in a 20 s
     simulated flight through MAVSDK with the synthetic camera (t3p_mission.mission.bench)."""
     from t3p_mission.mission.bench import run_mission_bench
-    return run_mission_bench()
+    return run_mission_bench(duration_s)
 
 
 SECTIONS: dict[str, Callable[[], dict]] = {
@@ -109,14 +128,104 @@ SECTIONS: dict[str, Callable[[], dict]] = {
 }
 
 
-def run_all(only: list[str] | None = None, progress: Callable[[str], None] | None = None) -> dict:
-    result: dict = {"machine": machine_info()}
+#: `--quick`: the same sections and figures with fewer repeats and shorter runs, about
+#: 25 s in all on one free core instead of about 1.5 minutes. Figures are noisier (the
+#: planner step time over 30 s of flight has a less stable p99; the mission's latency
+#: over 4 s of tracking has fewer than 150 samples).
+QUICK: dict[str, dict] = {
+    "planners": {"duration_s": 30.0},
+    "simulation": {"repeats": 1, "duration_s": 60.0},
+    "vision": {"n_frames": 10, "min_time_s": 0.1},
+    "link": {"duration_s": 1.0},
+    "recording": {"periods": 300},
+    "mission": {"duration_s": 4.0},
+}
+
+
+def run_all(only: list[str] | None = None, progress: Callable[[str], None] | None = None,
+            quick: bool = False) -> dict:
+    result: dict = {"machine": machine_info(), "quick": quick}
+    t_all = time.perf_counter()
     for name, fn in SECTIONS.items():
         if only and name not in only:
             continue
         if progress:
             progress(name)
         t0 = time.perf_counter()
-        result[name] = fn()
+        result[name] = fn(**(QUICK[name] if quick else {}))
         result[name]["bench_wall_s"] = time.perf_counter() - t0
+    result["machine"]["load_avg_end"] = _load_avg()
+    result["bench_wall_s"] = time.perf_counter() - t_all
+    result["summary"] = summary(result)
     return result
+
+
+def _get(d: dict, *path: str) -> float | None:
+    for key in path:
+        if not isinstance(d, dict) or key not in d:
+            return None
+        d = d[key]
+    return d if isinstance(d, (int, float)) else None
+
+
+#: The figures issue 7 asks for, as (summary key, path in the result). The planner step
+#: times are added per planner by `summary`.
+SUMMARY_FIGURES: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("sim_realtime_factor_fixedwing", ("simulation", "fixedwing", "realtime_factor_median")),
+    ("sim_realtime_factor_multicopter", ("simulation", "multicopter", "realtime_factor_median")),
+    ("aruco_detect_project_fps_640x480", ("vision", "sizes", "640x480", "aruco", "fps")),
+    ("aruco_detect_project_fps_1280x720", ("vision", "sizes", "1280x720", "aruco", "fps")),
+    ("blob_detect_project_fps_640x480", ("vision", "sizes", "640x480", "blob", "fps")),
+    ("mil_detect_project_fps_640x480", ("vision", "sizes", "640x480", "mil", "fps")),
+    ("projection_us", ("vision", "sizes", "640x480", "projection_us")),
+    ("frame_to_setpoint_latency_ms_median", ("mission", "latency_ms_median")),
+    ("frame_to_setpoint_latency_ms_p99", ("mission", "latency_ms_p99")),
+    ("mission_setpoint_rate_hz", ("mission", "setpoint_rate_hz")),
+    ("mission_setpoint_jitter_ms", ("mission", "setpoint_jitter_ms")),
+    ("link_setpoint_latency_ms_median", ("link", "link_setpoint_latency_ms_median")),
+    ("link_50hz_rate_hz", ("link", "link_50hz_rate_hz")),
+    ("link_50hz_jitter_ms_std", ("link", "link_50hz_jitter_ms_std")),
+    ("recording_core_fraction_at_50hz", ("recording", "core_fraction_at_50hz")),
+)
+
+
+def summary(result: dict) -> dict:
+    """The headline figures of the sections that ran, one flat dict, units in the keys
+    (a figure of a section that did not run is left out)."""
+    out: dict = {}
+    for name, r in (result.get("planners") or {}).items():
+        if isinstance(r, dict):
+            out[f"planner_{name}_step_us_median"] = r.get("step_us_median")
+            out[f"planner_{name}_step_us_p99"] = r.get("step_us_p99")
+    for key, path in SUMMARY_FIGURES:
+        v = _get(result, *path)
+        if v is not None:
+            out[key] = v
+    return out
+
+
+def format_text(result: dict) -> str:
+    """The result for people: the machine first, then each section's figures, one
+    `name: value` a line (nested keys joined with dots)."""
+    lines: list[str] = []
+    m = result.get("machine", {})
+    lines.append(f"machine: {m.get('cpu_model', m.get('processor'))}, {m.get('cpu_count')} "
+                 f"logical cores, {m.get('memory_gb', '?')} GB, Python {m.get('python')}, "
+                 f"{m.get('platform')}")
+    lines.append(f"load average (1, 5, 15 min): start {m.get('load_avg_start')}, "
+                 f"end {m.get('load_avg_end')}" + ("; --quick run" if result.get("quick") else ""))
+
+    def walk(prefix: str, v: object) -> None:
+        if isinstance(v, dict):
+            for k, x in v.items():
+                walk(f"{prefix}.{k}" if prefix else str(k), x)
+        elif isinstance(v, float):
+            lines.append(f"  {prefix}: {v:.4g}")
+        else:
+            lines.append(f"  {prefix}: {v}")
+
+    for name in [*SECTIONS, "summary"]:
+        if name in result:
+            lines.append(f"{name}:")
+            walk("", result[name])
+    return "\n".join(lines)

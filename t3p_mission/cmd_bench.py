@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 
 from planner.errors import BadInputError
@@ -20,6 +19,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="comma-separated sections to run (default: all; see --list)")
     p.add_argument("--list", action="store_true", help="list the sections and exit")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--quick", action="store_true",
+                   help="same sections and figures, fewer repeats and shorter runs "
+                        "(about 25 s instead of about 1.5 min; noisier figures)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -34,9 +36,10 @@ def run(args: argparse.Namespace) -> int:
         if bad:
             raise BadInputError(f"unknown bench section {', '.join(bad)}; "
                                 f"choose from: {', '.join(bench.SECTIONS)}")
-    result = bench.run_all(only, progress=lambda s: print(f"bench: {s} ...", file=sys.stderr))
+    result = bench.run_all(only, progress=lambda s: print(f"bench: {s} ...", file=sys.stderr),
+                           quick=args.quick)
     if args.json:
         print_json(result)
     else:
-        print(json.dumps(clean(result), indent=2))
+        print(bench.format_text(clean(result)))
     return 0

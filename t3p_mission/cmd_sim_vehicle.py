@@ -1,9 +1,11 @@
 """`sim-vehicle --port P`: the simulated PX4-like MAVLink vehicle on its own.
 
-It sends MAVLink 2 to udpout:HOST:P (loopback by default), so any ground station that
-listens there can fly it: MAVSDK on `udpin://0.0.0.0:P`, MAVProxy with
-`--master=udpin:0.0.0.0:P`, QGroundControl with a UDP link on port P. Runs until
-interrupted (Ctrl-C, SIGTERM) or for --duration seconds.
+It sends MAVLink 2 to udpout:HOST:P (HOST is 127.0.0.1, loopback, by default), so any
+ground station that listens there can fly it: MAVSDK on `udpin://127.0.0.1:P`, MAVProxy
+with `--master=udpin:127.0.0.1:P`, QGroundControl with a UDP link on port P. Its own
+socket is on the local address that reaches HOST: loopback unless --host names another
+machine (or this one's network address), so by default nothing off the machine can talk
+to it. Runs until interrupted (Ctrl-C, SIGTERM) or for --duration seconds.
 """
 
 from __future__ import annotations
@@ -27,7 +29,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--port", type=int, required=True, metavar="P",
                    help="UDP port the ground station listens on (vehicle sends there)")
     p.add_argument("--host", default="127.0.0.1",
-                   help="address of the ground station (default 127.0.0.1, loopback)")
+                   help="address of the ground station (default 127.0.0.1, loopback: only "
+                        "this machine can reach the vehicle; another address opens it to "
+                        "that network)")
     p.add_argument("--profile", default="multicopter", choices=sorted(PROFILES),
                    help="airframe (default multicopter)")
     p.add_argument("--system-id", type=int, default=1, help="MAVLink system id (default 1)")
@@ -76,9 +80,11 @@ async def _serve(cfg: VehicleConfig, duration_s: float) -> None:
         except (NotImplementedError, RuntimeError):  # not on this platform
             pass
     async with SimVehicle(cfg) as vehicle:
+        # the ground station listens where the vehicle sends: HOST:P itself
+        listen = "127.0.0.1" if cfg.host == "localhost" else cfg.host
         print(f"sim-vehicle: system {cfg.system_id} ({cfg.profile.name}) sending MAVLink 2 "
               f"to {cfg.host}:{cfg.port} from port {vehicle.local_port}; connect with "
-              f"udpin://0.0.0.0:{cfg.port}", file=sys.stderr, flush=True)
+              f"udpin://{listen}:{cfg.port}", file=sys.stderr, flush=True)
         try:
             await asyncio.wait_for(stop.wait(), None if math.isinf(duration_s) else duration_s)
         except TimeoutError:

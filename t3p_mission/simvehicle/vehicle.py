@@ -14,8 +14,9 @@ setpoint stream that stops for `offboard_loss_s` (PX4 COM_OF_LOSS_T, 1 s) drops 
 vehicle from offboard into hold.
 
 The vehicle sends to `udpout:host:port` (a ground station listens there, e.g. MAVSDK on
-`udpin://0.0.0.0:port`) from an ephemeral port on `host`, loopback by default, and answers
-whoever talks to it. It runs as one asyncio task (`async with SimVehicle(cfg) as v:`, or
+`udpin://127.0.0.1:port`) from an ephemeral port on the local address the OS routes to
+`host` from: 127.0.0.1 for the default loopback `host`, so nothing off the machine can
+reach it; a non-loopback address only when `host` is one. It answers whoever talks to it. It runs as one asyncio task (`async with SimVehicle(cfg) as v:`, or
 `await v.run()`), so tests inject faults at run time by plain method calls:
 `drop_link(s)`, `set_deny_offboard()`, `set_ack_delay()`, `set_gps_lost()`,
 `pilot_takeover()`. The physics uses the injected clock; MAVSDK's own timers run on the
@@ -30,6 +31,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import socket
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -79,6 +81,22 @@ _AIRBORNE_MODES = (Px4Mode.OFFBOARD, Px4Mode.LOITER, Px4Mode.RTL, Px4Mode.POSCTL
 _TAKEOFF_DONE_M = 0.2
 #: Within this horizontal distance (m) of home, RTL starts descending (multicopter).
 _RTL_ARRIVED_M = 1.0
+
+
+def _source_address(host: str, port: int) -> str:
+    """The local address the OS sends from to reach `host:port` (a UDP `connect` sends
+    nothing; it only picks the route): 127.0.0.1 for 127.0.0.1 or localhost."""
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_DGRAM)
+    except socket.gaierror as exc:
+        raise ConfigError(f"cannot resolve the ground station host {host!r}: {exc}") from exc
+    family, _, _, _, addr = infos[0]
+    with socket.socket(family, socket.SOCK_DGRAM) as s:
+        try:
+            s.connect(addr)
+        except OSError as exc:
+            raise ConfigError(f"no route to the ground station {host}:{port}: {exc}") from exc
+        return str(s.getsockname()[0])
 
 
 @dataclass(frozen=True, slots=True)
@@ -289,12 +307,15 @@ class SimVehicle:
         await self.close()
 
     async def open(self) -> None:
-        """Open the UDP socket (an ephemeral port on `host`)."""
+        """Open the UDP socket: an ephemeral port on the local address that reaches
+        `host` (127.0.0.1 for a loopback `host`; binding `host` itself fails for a
+        ground station on another machine)."""
         if self._transport is not None:
             return
         loop = asyncio.get_running_loop()
         transport, protocol = await loop.create_datagram_endpoint(
-            lambda: _Protocol(self), local_addr=(self.config.host, 0))
+            lambda: _Protocol(self),
+            local_addr=(_source_address(self.config.host, self.config.port), 0))
         self._transport = transport  # type: ignore[assignment]
         self._protocol = protocol
         log.info("sim vehicle %d (%s) sending to %s:%d", self.config.system_id,
