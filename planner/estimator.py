@@ -28,6 +28,10 @@ from planner.models import UavState
 
 log = logging.getLogger(__name__)
 
+#: A range beyond this (m) is not a measurement but a broken one: 100 km is far beyond
+#: any camera's reach (the projector stops at 2 km), and keeps l²·σ_θ² finite.
+MAX_RANGE_M = 1e5
+
 
 @dataclass(frozen=True, slots=True)
 class EstimatorConfig:
@@ -85,18 +89,24 @@ class TargetEstimator:
             self._drop("measurement older than the filter state")
             return False
         l, th = measurement.range_m, measurement.bearing_rad
+        if l > MAX_RANGE_M:
+            self._drop(f"range {l:.3g} m beyond {MAX_RANGE_M:g} m")
+            return False
         s, c = math.sin(th), math.cos(th)
         # eq. (3) inverted: P_t = P_u + (l sin θ, l cos θ)
         x = uav.east_m + l * s
         y = uav.north_m + l * c
         # R = J diag(σ_l², σ_θ²) Jᵀ,  J = [[sin θ, l cos θ], [cos θ, -l sin θ]]
         vl, vt = measurement.range_var_m2, measurement.bearing_var_rad2
-        r_xx = s * s * vl + (l * c) ** 2 * vt
-        r_yy = c * c * vl + (l * s) ** 2 * vt
+        r_xx = s * s * vl + (l * c) * (l * c) * vt
+        r_yy = c * c * vl + (l * s) * (l * s) * vt
         r_xy = s * c * vl - l * l * s * c * vt
         # a floor keeps R positive definite when both variances are 0
         r_xx += 1e-6
         r_yy += 1e-6
+        if not all(math.isfinite(v) for v in (x, y, r_xx, r_xy, r_yy)):
+            self._drop("measurement position or covariance not finite (variances too large)")
+            return False
         if self._kf.initialised:
             if measurement.t_s - self._t_last_meas_s > self.config.reset_after_s:
                 self._kf.reset()

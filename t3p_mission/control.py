@@ -22,6 +22,7 @@ No clock is read here: time comes in with the inputs.
 
 from __future__ import annotations
 
+import logging
 import math
 from bisect import bisect_left
 from collections import deque
@@ -31,6 +32,27 @@ from planner.api import Command, Measurement, Planner, PlannerStatus, TargetEsti
 from planner.estimator import EstimatorConfig, TargetEstimator
 from planner.geometry import heading_rad_to_yaw_deg, wrap_pi
 from planner.models import UavState, VehicleProfile, clamp
+
+log = logging.getLogger(__name__)
+
+#: Largest plausible |east|, |north| of the UAV (m from home): 1000 km, the link's own
+#: bound (link.types.MAX_LOCAL_POSITION_M); beyond it the state is broken, not far.
+MAX_UAV_POSITION_M = 1e6
+#: Largest plausible UAV ground speed (m/s): 300 m/s, the link's velocity bound.
+MAX_UAV_SPEED_M_S = 300.0
+
+
+def uav_problem(uav: UavState) -> str:
+    """Why `uav` cannot be used as the vehicle's state ("" when it can)."""
+    vals = (uav.t_s, uav.east_m, uav.north_m, uav.heading_rad, uav.speed_m_s)
+    if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in vals):
+        return f"non-finite UAV state {vals}"
+    if max(abs(uav.east_m), abs(uav.north_m)) > MAX_UAV_POSITION_M:
+        return f"UAV position ({uav.east_m:g}, {uav.north_m:g}) beyond {MAX_UAV_POSITION_M:g} m"
+    if not 0.0 <= uav.speed_m_s <= MAX_UAV_SPEED_M_S:
+        return f"UAV speed {uav.speed_m_s:g} m/s outside [0, {MAX_UAV_SPEED_M_S:g}]"
+    return ""
+
 
 #: Telemetry history kept for matching measurements to the UAV pose (s): a camera
 #: pipeline later than this is broken, not slow.
@@ -78,11 +100,17 @@ class ControlCore:
 
     # --- telemetry history ---------------------------------------------------------
     def observe_vehicle(self, uav: UavState) -> None:
-        """Add a telemetry sample (ignored unless finite and newer than the last)."""
-        if not all(math.isfinite(v) for v in (uav.t_s, uav.east_m, uav.north_m,
-                                               uav.heading_rad, uav.speed_m_s)):
+        """Add a telemetry sample (dropped with a logged reason unless usable, see
+        `uav_problem`; a sample not newer than the last is ignored: the same telemetry
+        comes with every control period until the next arrives)."""
+        why = uav_problem(uav)
+        if why:
+            log.warning("telemetry sample dropped: %s", why)
             return
         if self._hist_t and uav.t_s <= self._hist_t[-1]:
+            if uav.t_s < self._hist_t[-1]:
+                log.debug("telemetry sample dropped: t_s %.3f older than the last (%.3f)",
+                          uav.t_s, self._hist_t[-1])
             return
         self._hist_t.append(uav.t_s)
         self._hist.append(uav)
@@ -93,7 +121,7 @@ class ControlCore:
     def uav_at(self, t_s: float) -> UavState | None:
         """The UAV state at t_s, interpolated from the history (None if outside it)."""
         ts = self._hist_t
-        if not ts or t_s < ts[0] - 1e-9 or t_s > ts[-1] + 0.5:
+        if not ts or not math.isfinite(t_s) or t_s < ts[0] - 1e-9 or t_s > ts[-1] + 0.5:
             return None
         if t_s >= ts[-1]:
             return self._hist[-1]
@@ -109,6 +137,20 @@ class ControlCore:
 
     # --- one control period --------------------------------------------------------
     def step(self, t_s: float, uav: UavState, measurement: Measurement) -> ControlOutput:
+        """One control period. An unusable `uav` (`uav_problem`) is dropped with a logged
+        reason: the newest good state of the history stands in for it, or, with none, the
+        period holds the last commanded heading at cruise speed without planning. A
+        non-finite `t_s` is dropped the same way (the newest telemetry time is used)."""
+        if not (isinstance(t_s, (int, float)) and math.isfinite(t_s)):
+            log.warning("control step at non-finite time %r: using the telemetry's time", t_s)
+            t_s = self._hist_t[-1] if self._hist_t else 0.0
+        why = uav_problem(uav)
+        if why:
+            if not self._hist:
+                log.warning("control step without a usable UAV state (%s): holding", why)
+                return self._hold(t_s)
+            log.warning("control step: UAV state dropped (%s); the last good one is used", why)
+            uav = self._hist[-1]
         self.observe_vehicle(uav)
         used = False
         if measurement.valid:
@@ -119,6 +161,9 @@ class ControlCore:
         cmd = self.planner.step(uav, estimate, measurement)
         status = self.planner.status
         p = self.profile
+        if not math.isfinite(cmd.heading_rate_rad_s):
+            log.warning("planner %s returned heading rate %r: 0 used",
+                        getattr(self.planner, "name", "?"), cmd.heading_rate_rad_s)
         u = clamp(cmd.heading_rate_rad_s if math.isfinite(cmd.heading_rate_rad_s) else 0.0,
                   -p.u_max_rad_s, p.u_max_rad_s)
         psi = uav.heading_rad
@@ -131,6 +176,9 @@ class ControlCore:
             hc = psi + math.copysign(self.heading_leash_rad, err)
         hc = wrap_pi(hc)
         self._heading_cmd = hc
+        if not math.isfinite(cmd.speed_m_s):
+            log.warning("planner %s returned speed %r: cruise speed used",
+                        getattr(self.planner, "name", "?"), cmd.speed_m_s)
         v = cmd.speed_m_s if math.isfinite(cmd.speed_m_s) else p.cruise_speed_m_s
         v = clamp(v, p.min_speed_m_s, p.max_speed_m_s)
         yaw_rad = cmd.yaw_rad if (p.can_hover and math.isfinite(cmd.yaw_rad)) else hc
@@ -139,6 +187,18 @@ class ControlCore:
             vel_north_m_s=v * math.cos(hc), vel_east_m_s=v * math.sin(hc),
             yaw_deg=heading_rad_to_yaw_deg(yaw_rad), estimate=estimate, status=status,
             measurement_used=used)
+
+    def _hold(self, t_s: float) -> ControlOutput:
+        """A period without a usable UAV state: the last commanded heading (north before
+        any), cruise speed, no planning and no estimator update."""
+        p = self.profile
+        hc = self._heading_cmd if self._heading_cmd is not None else 0.0
+        v = clamp(p.cruise_speed_m_s, p.min_speed_m_s, p.max_speed_m_s)
+        return ControlOutput(
+            t_s=t_s, command=Command(t_s, 0.0, v), heading_cmd_rad=hc, speed_m_s=v,
+            vel_north_m_s=v * math.cos(hc), vel_east_m_s=v * math.sin(hc),
+            yaw_deg=heading_rad_to_yaw_deg(hc), estimate=self.estimator.estimate(t_s),
+            status=self.planner.status, measurement_used=False)
 
 
 # --- the control core's configuration as plain data (recorded, and used by replay) ------

@@ -25,3 +25,8 @@ class SourceFileError(SourceError):
 
 class GroundTruthError(BadInputError):
     """A ground-truth box file cannot be read."""
+
+
+class FrameError(BadInputError, ValueError):
+    """A `Frame` built from an unusable image or depth array (a source's bug or a broken
+    driver). Also a ValueError, which is what it was before it joined the hierarchy."""

@@ -13,6 +13,8 @@ from enum import Enum
 
 import numpy as np
 
+from vision.errors import FrameError
+
 
 @dataclass(frozen=True, slots=True, eq=False)
 class Frame:
@@ -29,9 +31,15 @@ class Frame:
         img = self.image
         if not (isinstance(img, np.ndarray) and img.dtype == np.uint8 and img.ndim == 3
                 and img.shape[2] == 3 and img.shape[0] > 0 and img.shape[1] > 0):
-            raise ValueError("Frame.image must be a non-empty BGR uint8 array (H, W, 3)")
-        if self.depth_m is not None and self.depth_m.shape[:2] != img.shape[:2]:
-            raise ValueError("Frame.depth_m must have the image's height and width")
+            raise FrameError("Frame.image must be a non-empty BGR uint8 array (H, W, 3), got "
+                             + _describe(img))
+        d = self.depth_m
+        if d is not None and not (isinstance(d, np.ndarray) and d.ndim == 2
+                                  and d.shape == img.shape[:2]
+                                  and (np.issubdtype(d.dtype, np.floating)
+                                       or np.issubdtype(d.dtype, np.integer))):
+            raise FrameError("Frame.depth_m must be a real (H, W) array of the image's height "
+                             "and width, got " + _describe(d))
 
     @property
     def width_px(self) -> int:
@@ -40,6 +48,13 @@ class Frame:
     @property
     def height_px(self) -> int:
         return int(self.image.shape[0])
+
+
+def _describe(a: object) -> str:
+    """A short description of what a frame was given (for the error message)."""
+    if isinstance(a, np.ndarray):
+        return f"a {a.dtype} array of shape {a.shape}"
+    return f"a {type(a).__name__}"
 
 
 class NoFrameKind(str, Enum):
@@ -93,6 +108,9 @@ class Detection:
     marker_id: int = -1
 
     def __post_init__(self) -> None:
+        if self.found and not math.isfinite(self.t_s):
+            object.__setattr__(self, "found", False)
+            object.__setattr__(self, "reason", "non-finite frame time")
         if self.found:
             nums = (self.x_px, self.y_px, self.w_px, self.h_px, self.centre_u_px,
                     self.centre_v_px, self.confidence)
