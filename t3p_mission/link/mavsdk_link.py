@@ -69,6 +69,9 @@ from t3p_mission.link.types import (
     Setpoint,
     Telemetry,
     VelocitySetpoint,
+    check_heading,
+    check_position,
+    check_position_velocity_ned,
 )
 from t3p_mission.link.watchdog import SetpointWatchdog
 
@@ -82,6 +85,9 @@ _MONITOR_S = 0.05
 #: MAVSDK gives up re-sending setpoints when the heartbeat does not show OFFBOARD within
 #: 3 s of start; if we have not seen OFFBOARD by then, offboard did not really start.
 _OFFBOARD_CONFIRM_S = 3.0
+#: A dropped telemetry value is logged as a warning at most this often (s) per kind, the
+#: rest at debug level (a vehicle sending NaN at 50 Hz must not flood the log).
+_DROP_WARN_EVERY_S = 5.0
 #: Poll period (s) while waiting for the configured system to appear.
 _DISCOVERY_POLL_S = 0.1
 _URL_SCHEMES = ("udpin://", "udpout://", "udp://", "tcpin://", "tcpout://", "tcp://",
@@ -166,9 +172,12 @@ class MavsdkLink:
         self._watchdog = SetpointWatchdog(watchdog_s, self._on_watchdog)
         # latest telemetry pieces
         self._last_rx_mono = -math.inf
-        self._pvn: Any = None
-        self._pos: Any = None
+        self._pvn: tuple[float, ...] = (math.nan,) * 6   # last good N, E, D, vN, vE, vD
+        self._pos: tuple[float, ...] = (math.nan,) * 4   # last good lat, lon, alt, rel alt
         self._heading_deg = math.nan
+        #: telemetry values dropped at the boundary (kind -> count) and the last warning
+        self.telemetry_dropped: dict[str, int] = {}
+        self._drop_warned_s: dict[str, float] = {}
         self._mode = FlightMode.UNKNOWN
         self._armed = False
         self._in_air = False
@@ -294,15 +303,42 @@ class MavsdkLink:
         finally:
             await agen.aclose()  # type: ignore[attr-defined]
 
+    # telemetry values are checked here, at the boundary (link.types.check_*): a bad one
+    # is dropped with a logged reason and the last good one stays, so the mission sees
+    # stale telemetry, never a NaN or an absurd number
+
+    def _drop_telemetry(self, kind: str, reason: str) -> None:
+        n = self.telemetry_dropped.get(kind, 0) + 1
+        self.telemetry_dropped[kind] = n
+        now = self._clock.now()
+        last = self._drop_warned_s.get(kind, -math.inf)
+        if not now - last < _DROP_WARN_EVERY_S:
+            self._drop_warned_s[kind] = now
+            log.warning("telemetry %s dropped (%d so far): %s", kind, n, reason)
+        else:
+            log.debug("telemetry %s dropped (%d so far): %s", kind, n, reason)
+
     def _on_pvn(self, pvn: Any) -> None:
-        self._pvn = pvn
+        vals, why = check_position_velocity_ned(pvn)
+        if why:
+            self._drop_telemetry("position_velocity_ned", why)
+            return
+        self._pvn = vals
         self._publish()
 
     def _on_position(self, pos: Any) -> None:
-        self._pos = pos
+        vals, why = check_position(pos)
+        if why:
+            self._drop_telemetry("position", why)
+            return
+        self._pos = vals
 
     def _on_heading(self, h: Any) -> None:
-        self._heading_deg = float(h.heading_deg)
+        deg, why = check_heading(h)
+        if deg is None:
+            self._drop_telemetry("heading", why)
+            return
+        self._heading_deg = deg
 
     # snapshots go out with every position update, and on any change of these, so that
     # waits on them work without position telemetry (GPS lost)
@@ -395,17 +431,8 @@ class MavsdkLink:
         self._emit(EventKind.LINK_RESTORED, f"vehicle back in {self._mode.value}")
 
     def _publish(self) -> None:
-        pvn, pos = self._pvn, self._pos
-        nan = math.nan
-        p = getattr(pvn, "position", None)
-        v = getattr(pvn, "velocity", None)
         snap = Telemetry(
-            self._clock.now(),
-            getattr(p, "north_m", nan), getattr(p, "east_m", nan), getattr(p, "down_m", nan),
-            getattr(v, "north_m_s", nan), getattr(v, "east_m_s", nan),
-            getattr(v, "down_m_s", nan),
-            getattr(pos, "latitude_deg", nan), getattr(pos, "longitude_deg", nan),
-            getattr(pos, "absolute_altitude_m", nan), getattr(pos, "relative_altitude_m", nan),
+            self._clock.now(), *self._pvn, *self._pos,
             self._heading_deg, self._mode, self._armed, self._in_air, self._health,
             self._link_state, self._offboard_state)
         self._latest = snap

@@ -111,7 +111,10 @@ class FlightMode(enum.Enum):
     RATTITUDE = "RATTITUDE"
 
     @classmethod
-    def from_name(cls, name: str) -> FlightMode:
+    def from_name(cls, name: object) -> FlightMode:
+        """The mode of MAVSDK's name for it; UNKNOWN for any other name or a non-string."""
+        if not isinstance(name, str):
+            return cls.UNKNOWN
         try:
             return cls[name]
         except KeyError:
@@ -218,3 +221,76 @@ class Telemetry:
     @property
     def ground_speed_m_s(self) -> float:
         return math.hypot(self.vel_north_m_s, self.vel_east_m_s)
+
+
+# --- checks of the telemetry values that come in from the vehicle ---------------------------
+#
+# The link drops a telemetry value that fails these (with a logged reason) and keeps the
+# last good one, so the mission sees stale telemetry instead of a NaN or an absurd number.
+
+#: Farthest plausible local position from home (m), per axis: 1000 km, beyond any
+#: follow-me flight, and small enough that squared distances stay finite.
+MAX_LOCAL_POSITION_M = 1e6
+#: Fastest plausible velocity component (m/s): 300 m/s, about the speed of sound, beyond
+#: any multicopter or small fixed wing.
+MAX_VELOCITY_M_S = 300.0
+#: Plausible altitude range (m, above the ellipsoid or home): from below the Dead Sea
+#: shore (-430 m) with margin, to 50 km, above any airframe t3p flies.
+MIN_ALTITUDE_M = -1000.0
+MAX_ALTITUDE_M = 50000.0
+
+
+def _num(obj: object, name: str) -> float:
+    """Attribute `name` of a MAVSDK struct as a float (NaN if missing or not a number)."""
+    v = getattr(obj, name, None)
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return math.nan
+    try:
+        return float(v)
+    except OverflowError:
+        return math.nan
+
+
+def check_position_velocity_ned(pvn: object) -> tuple[tuple[float, ...], str]:
+    """MAVSDK's PositionVelocityNed -> ((north, east, down, v_north, v_east, v_down), "")
+    or ((), the reason it is unusable)."""
+    p = getattr(pvn, "position", None)
+    v = getattr(pvn, "velocity", None)
+    vals = (_num(p, "north_m"), _num(p, "east_m"), _num(p, "down_m"),
+            _num(v, "north_m_s"), _num(v, "east_m_s"), _num(v, "down_m_s"))
+    if not all(math.isfinite(x) for x in vals):
+        return (), f"non-finite or missing local position/velocity {vals}"
+    if max(abs(x) for x in vals[:3]) > MAX_LOCAL_POSITION_M:
+        return (), (f"local position {vals[:3]} farther than {MAX_LOCAL_POSITION_M:g} m "
+                    f"from home")
+    if max(abs(x) for x in vals[3:]) > MAX_VELOCITY_M_S:
+        return (), f"velocity {vals[3:]} faster than {MAX_VELOCITY_M_S:g} m/s"
+    return vals, ""
+
+
+def check_position(pos: object) -> tuple[tuple[float, ...], str]:
+    """MAVSDK's Position -> ((lat, lon, absolute alt, relative alt), "") or ((), reason)."""
+    vals = (_num(pos, "latitude_deg"), _num(pos, "longitude_deg"),
+            _num(pos, "absolute_altitude_m"), _num(pos, "relative_altitude_m"))
+    if not all(math.isfinite(x) for x in vals):
+        return (), f"non-finite or missing geodetic position {vals}"
+    lat, lon, alt, rel = vals
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+        return (), f"latitude/longitude ({lat:g}, {lon:g}) outside [-90, 90] x [-180, 180]"
+    if not (MIN_ALTITUDE_M <= alt <= MAX_ALTITUDE_M and MIN_ALTITUDE_M <= rel <= MAX_ALTITUDE_M):
+        return (), (f"altitude ({alt:g} m, {rel:g} m relative) outside "
+                    f"[{MIN_ALTITUDE_M:g}, {MAX_ALTITUDE_M:g}] m")
+    return vals, ""
+
+
+def check_heading(heading: object) -> tuple[float | None, str]:
+    """MAVSDK's Heading -> (heading in [0, 360) deg, "") or (None, reason). A finite
+    heading outside [0, 360) is wrapped (it is the same direction); one beyond ±3600 deg
+    (ten turns) is not a heading but a broken value."""
+    h = _num(heading, "heading_deg")
+    if not math.isfinite(h):
+        return None, f"non-finite or missing heading {h}"
+    if abs(h) > 3600.0:
+        return None, f"heading {h:g} deg is not an angle (beyond ±3600 deg)"
+    wrapped = h % 360.0
+    return (0.0 if wrapped >= 360.0 else wrapped), ""

@@ -52,3 +52,75 @@ def test_frame_with_a_bad_depth_is_a_project_error(depth) -> None:
 def test_detection_with_a_nonfinite_time_is_not_found(t) -> None:
     d = Detection.from_box(t, (1, 2, 3, 4), 1.0, "x")
     assert not d.found and d.reason == "non-finite frame time"
+
+
+# --- telemetry ------------------------------------------------------------------------
+
+def test_flight_mode_from_an_unhashable_name_is_unknown() -> None:
+    """FlightMode.from_name(["x"]) raised TypeError (cls[...] with a list)."""
+    from t3p_mission.link.types import FlightMode
+    assert FlightMode.from_name(["OFFBOARD"]) is FlightMode.UNKNOWN
+    assert FlightMode.from_name(None) is FlightMode.UNKNOWN
+    assert FlightMode.from_name("OFFBOARD") is FlightMode.OFFBOARD
+
+
+def test_link_drops_nan_position_and_keeps_the_last_good(caplog) -> None:
+    """A NaN local position used to go straight into the Telemetry snapshot."""
+    import types
+
+    from t3p_mission.link.mavsdk_link import MavsdkLink
+    ns = types.SimpleNamespace
+    link = MavsdkLink()
+    good = ns(position=ns(north_m=1.0, east_m=2.0, down_m=-10.0),
+              velocity=ns(north_m_s=0.5, east_m_s=0.0, down_m_s=0.0))
+    bad = ns(position=ns(north_m=math.nan, east_m=2.0, down_m=-10.0), velocity=good.velocity)
+    caplog.set_level(logging.WARNING, logger="t3p_mission.link.mavsdk_link")
+    link._on_pvn(good)
+    t0 = link.latest()
+    link._on_pvn(bad)
+    assert link.latest() is t0                      # nothing new published: stale
+    assert link.telemetry_dropped == {"position_velocity_ned": 1}
+    assert "non-finite" in caplog.text
+    link._on_heading(ns(heading_deg=math.inf))
+    link._on_heading(ns(heading_deg=-1e-20))
+    assert link._heading_deg == 0.0                 # wrapped into [0, 360)
+    link._on_position(ns(latitude_deg=91.0, longitude_deg=0.0, absolute_altitude_m=0.0,
+                         relative_altitude_m=0.0))
+    assert link.telemetry_dropped["position"] == 1 and link.telemetry_dropped["heading"] == 1
+
+
+def test_control_core_nan_uav_state_is_dropped_with_a_reason(caplog) -> None:
+    """A NaN heading made every setpoint NaN (ControlCore integrated ψ_c from it)."""
+    from planner.models import PROFILES
+    from planner.registry import make_planner
+    from t3p_mission.control import ControlCore
+    prof = PROFILES["multicopter"]
+    core = ControlCore(prof, make_planner("acs-vf", prof))
+    caplog.set_level(logging.WARNING, logger="t3p_mission.control")
+    miss = Measurement.missing(0.0, "none")
+    out = core.step(0.0, UavState(0.0, 0.0, 0.0, math.nan, 5.0), miss)
+    assert math.isfinite(out.vel_north_m_s) and "holding" in caplog.text
+    core.step(0.05, UavState(0.05, 0.0, 0.0, 0.3, 5.0), miss)
+    out = core.step(0.1, UavState(0.1, 1e300, 0.0, 0.3, 5.0), miss)
+    assert math.isfinite(out.vel_east_m_s) and "last good one" in caplog.text
+
+
+# --- configuration --------------------------------------------------------------------
+
+def test_config_with_invalid_utf8_is_a_config_error(tmp_path) -> None:
+    """load_config let UnicodeDecodeError escape (the CLI exited 1 with its text)."""
+    from planner.errors import ConfigError
+    from t3p_mission.config import load_config
+    p = tmp_path / "c.toml"
+    p.write_bytes(b"\xff\xfe[vehicle]")
+    with pytest.raises(ConfigError, match="invalid UTF-8"):
+        load_config(p)
+
+
+def test_config_error_from_a_file_names_the_file(tmp_path) -> None:
+    from planner.errors import ConfigError
+    from t3p_mission.config import load_config
+    p = tmp_path / "c.toml"
+    p.write_text("[[vehicle]]\n")
+    with pytest.raises(ConfigError, match=r"c\.toml: vehicle: must be a table"):
+        load_config(p)
