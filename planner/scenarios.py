@@ -16,6 +16,10 @@ multiples of the band's outer edge D_max.
 | u-turn | straight at 0.4 v, a 180° turn in 30 s, straight back |
 | random | seeded manoeuvres: 20-60 s legs, speed 0-0.6 v, turn radius ≥ D_max |
 
+Not in `SCENARIOS` (the standard suite keeps its seven): `make_manoeuvres`, a long seeded
+sequence of mixed manoeuvres for soaks (cruise at a random speed, steady turns, stops,
+U-turns, sprints at the top speed 0.6 v), any duration.
+
 Speeds change at most at `accel_m_s2` (profile-scaled), so "stop" means a deceleration a
 car or walker can do, not a teleport.
 """
@@ -216,3 +220,60 @@ def _trim(track: TargetTrack, duration_s: float) -> TargetTrack:
         keep[:2] = True
     return TargetTrack(track.name, track.t_s[keep], track.east_m[keep], track.north_m[keep],
                        track.heading_rad[keep], track.speed_m_s[keep])
+
+
+#: Manoeuvre kinds of `make_manoeuvres` and their probabilities (sum 1).
+MANOEUVRES: dict[str, float] = {"cruise": 0.30, "turn": 0.30, "stop": 0.15,
+                                "u-turn": 0.15, "sprint": 0.10}
+#: Highest target speed of `make_manoeuvres`, as a fraction of the UAV's cruise speed:
+#: the `random` scenario's (eq. 5: tracking needs v > v_t, with a margin for the
+#: estimator's lag).
+MANOEUVRE_MAX_SPEED_RATIO = 0.6
+
+
+def manoeuvre_legs(profile: VehicleProfile, rng: np.random.Generator,
+                   duration_s: float) -> list[tuple[str, Leg]]:
+    """A seeded sequence of (kind, leg) at least `duration_s` long. Speeds are fractions
+    of the UAV's cruise speed v, turn radii at least D_max for steady turns; a U-turn is
+    the `u-turn` scenario's (180° in 30 s at 0.4 v); times scale like the scenarios'
+    (multicopter legs half as long)."""
+    v = profile.cruise_speed_m_s
+    d_max = profile.d_max_m
+    ts = 1.0 if profile.name == "fixedwing" else 0.5
+    kinds = list(MANOEUVRES)
+    probs = np.array([MANOEUVRES[k] for k in kinds])
+    legs: list[tuple[str, Leg]] = []
+    t = 0.0
+    while t < duration_s:
+        kind = kinds[int(rng.choice(len(kinds), p=probs))]
+        if kind == "cruise":
+            leg = Leg(float(rng.uniform(20.0, 60.0)) * ts, float(rng.uniform(0.1, 0.6)) * v)
+        elif kind == "turn":
+            vt = float(rng.uniform(0.2, 0.6)) * v
+            # turn radius vt/ω between D_max and 2 D_max, either way
+            rate = vt / d_max * float(rng.uniform(0.5, 1.0)) * float(rng.choice([-1.0, 1.0]))
+            leg = Leg(float(rng.uniform(20.0, 60.0)) * ts, vt, rate)
+        elif kind == "stop":
+            leg = Leg(float(rng.uniform(10.0, 40.0)) * ts, 0.0)
+        elif kind == "u-turn":
+            turn_s = 30.0 * ts
+            leg = Leg(turn_s, 0.4 * v, math.pi / turn_s * float(rng.choice([-1.0, 1.0])))
+        else:  # sprint
+            leg = Leg(float(rng.uniform(10.0, 30.0)) * ts, MANOEUVRE_MAX_SPEED_RATIO * v)
+        legs.append((kind, leg))
+        t += leg.duration_s
+    return legs
+
+
+def make_manoeuvres(profile: VehicleProfile, seed: int = 0, duration_s: float = 7200.0,
+                    dt_s: float = 0.1) -> TargetTrack:
+    """A target track of `manoeuvre_legs` (seeded), `duration_s` long, for soaks; speed
+    changes at the scenarios' acceleration limits (1.5 m/s² fixed wing, 0.5 m/s²
+    multicopter)."""
+    if not (math.isfinite(duration_s) and duration_s > 0):
+        raise BadInputError(f"duration must be > 0 s, got {duration_s}")
+    if not (math.isfinite(dt_s) and dt_s > 0):
+        raise BadInputError(f"dt must be > 0 s, got {dt_s}")
+    legs = [leg for _, leg in manoeuvre_legs(profile, np.random.default_rng(seed), duration_s)]
+    accel = 1.5 if profile.name == "fixedwing" else 0.5
+    return _trim(_integrate_legs("manoeuvres", legs, accel, dt_s), duration_s)
