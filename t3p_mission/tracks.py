@@ -24,6 +24,13 @@ TRACK_DT_S = 0.1
 #: CITR videos run at 29.97 frames per second (the dataset's README).
 CITR_FPS = 29.97
 
+#: Longest track accepted (s): a day. Tracks are resampled every TRACK_DT_S, so a span
+#: of 1e300 s would ask for an array of 1e301 samples; a day is 864 001 of them.
+MAX_TRACK_SPAN_S = 86400.0
+#: Largest |east|, |north| accepted (m from the file's origin; for GPX from the first
+#: point): 1000 km, beyond any follow-me flight, and far inside float precision.
+MAX_TRACK_EXTENT_M = 1e6
+
 
 def load_track(path: str | Path) -> TargetTrack:
     """A target track from a `.csv` or `.gpx` file, chosen by the file's suffix."""
@@ -74,12 +81,19 @@ def load_csv(path: str | Path) -> TargetTrack:
             raise TrackFileError(f"{p}: line {lineno}: expected three numbers") from None
         if not all(math.isfinite(v) for v in vals):
             raise TrackFileError(f"{p}: line {lineno}: non-finite value")
+        if rows and vals[0] < rows[-1][0]:
+            raise TrackFileError(f"{p}: line {lineno}: t_s must not decrease "
+                                 f"({vals[0]:g} after {rows[-1][0]:g})")
+        if rows and vals[0] == rows[-1][0]:
+            raise TrackFileError(f"{p}: line {lineno}: t_s = {vals[0]:g} repeats the previous "
+                                 f"time (times must be distinct)")
+        if max(abs(vals[1]), abs(vals[2])) > MAX_TRACK_EXTENT_M:
+            raise TrackFileError(f"{p}: line {lineno}: position ({vals[1]:g}, {vals[2]:g}) m "
+                                 f"beyond {MAX_TRACK_EXTENT_M:g} m")
         rows.append(vals)  # type: ignore[arg-type]
     if len(rows) < 2:
         raise TrackFileError(f"{p}: needs at least two rows of data")
     a = np.array(rows)
-    if np.any(np.diff(a[:, 0]) < 0):
-        raise TrackFileError(f"{p}: t_s must not decrease")
     return _resample(p, a[:, 0], a[:, 1], a[:, 2])
 
 
@@ -105,9 +119,26 @@ def load_gpx(path: str | Path) -> TargetTrack:
         raise TrackFileError(f"{p}: track points carry no times; a target track needs them")
     dropped = len(pts) - len(timed)
     t0 = timed[0].time
-    t = np.array([(pt.time - t0).total_seconds() for pt in timed])
-    lat = np.array([pt.latitude for pt in timed])
-    lon = np.array([pt.longitude for pt in timed])
+    try:
+        t = np.array([(pt.time - t0).total_seconds() for pt in timed])
+        lat = np.array([float(pt.latitude) for pt in timed])
+        lon = np.array([float(pt.longitude) for pt in timed])
+    except (TypeError, ValueError):     # mixed naive and aware times, non-numeric positions
+        raise TrackFileError(f"{p}: track point times or positions are not comparable "
+                             f"(mixed time zones or non-numeric coordinates)") from None
+    bad = np.flatnonzero(~(np.isfinite(lat) & np.isfinite(lon) & (np.abs(lat) <= 90)
+                           & (np.abs(lon) <= 180)))
+    if bad.size:
+        k = int(bad[0])
+        raise TrackFileError(f"{p}: timed point {k + 1}: latitude/longitude ({lat[k]:g}, "
+                             f"{lon[k]:g}) outside [-90, 90] x [-180, 180] or not finite")
+    back = np.flatnonzero(np.diff(t) <= 0)
+    if back.size:
+        k = int(back[0]) + 1
+        what = "repeats" if t[k] == t[k - 1] else "is before"
+        raise TrackFileError(f"{p}: timed point {k + 1}: time {timed[k].time.isoformat()} "
+                             f"{what} the previous point's ({timed[k - 1].time.isoformat()}); "
+                             f"times must increase")
     e, n, _u = pymap3d.geodetic2enu(lat, lon, 0.0, lat[0], lon[0], 0.0)
     track = _resample(p, t, np.asarray(e), np.asarray(n))
     if dropped:
@@ -136,6 +167,12 @@ def load_citr(paths: list[Path]) -> TargetTrack:
             raise TrackFileError(f"{p}: not a CITR trajectory (id,frame,label,x_est,y_est,...)") from None
         if len(fr) < 2:
             continue
+        if not (np.all(np.isfinite(fr)) and np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+            raise TrackFileError(f"{p}: non-finite frame number or position")
+        if np.any(np.diff(fr) <= 0):
+            k = int(np.flatnonzero(np.diff(fr) <= 0)[0]) + 1
+            raise TrackFileError(f"{p}: row {k + 1}: frame {fr[k]:g} does not increase "
+                                 f"(previous {fr[k - 1]:g})")
         t = (fr - fr[0]) / CITR_FPS
         ts.append(t + t_end)
         es.append(x - x[0] + e_end)
@@ -152,4 +189,10 @@ def _resample(p: Path, t: np.ndarray, e: np.ndarray, n: np.ndarray) -> TargetTra
         raise TrackFileError(f"{p}: non-finite values")
     if t[-1] - t[0] <= 0:
         raise TrackFileError(f"{p}: the track spans no time")
+    if t[-1] - t[0] > MAX_TRACK_SPAN_S:
+        raise TrackFileError(f"{p}: the track spans {t[-1] - t[0]:.3g} s, more than "
+                             f"{MAX_TRACK_SPAN_S:g} s (a day)")
+    ext = max(float(np.max(np.abs(e))), float(np.max(np.abs(n))))
+    if ext > MAX_TRACK_EXTENT_M:
+        raise TrackFileError(f"{p}: positions reach {ext:.3g} m, beyond {MAX_TRACK_EXTENT_M:g} m")
     return TargetTrack.from_positions(p.stem, t, e, n, dt_s=TRACK_DT_S)

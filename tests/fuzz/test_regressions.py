@@ -124,3 +124,41 @@ def test_config_error_from_a_file_names_the_file(tmp_path) -> None:
     p.write_text("[[vehicle]]\n")
     with pytest.raises(ConfigError, match=r"c\.toml: vehicle: must be a table"):
         load_config(p)
+
+
+# --- tracks ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("t_end", ["1e300", "1e9"])
+def test_track_with_a_huge_span_is_refused(tmp_path, t_end) -> None:
+    """A span of 1e300 s raised numpy's ValueError, 1e9 s a MemoryError (74.5 GiB asked
+    for the 0.1 s resampling grid)."""
+    from planner.errors import TrackFileError
+    from t3p_mission.tracks import load_track
+    p = tmp_path / "t.csv"
+    p.write_text(f"t_s,east_m,north_m\n0,0,0\n{t_end},0,0\n")
+    with pytest.raises(TrackFileError, match="more than 86400 s"):
+        load_track(p)
+
+
+def test_track_with_duplicate_times_is_refused(tmp_path) -> None:
+    """A repeated t_s was silently dropped (the first row kept)."""
+    from planner.errors import TrackFileError
+    from t3p_mission.tracks import load_track
+    p = tmp_path / "t.csv"
+    p.write_text("t_s,east_m,north_m\n0,0,0\n1,5,0\n1,9,0\n2,10,0\n")
+    with pytest.raises(TrackFileError, match="line 4: t_s = 1 repeats"):
+        load_track(p)
+
+
+def test_gpx_with_times_out_of_order_is_refused(tmp_path) -> None:
+    """GPX points out of time order were silently sorted."""
+    from planner.errors import TrackFileError
+    from t3p_mission.tracks import load_track
+    pts = "".join(f'<trkpt lat="48.0{i}" lon="11.0"><time>2024-05-01T10:00:{s:02d}Z</time></trkpt>'
+                  for i, s in enumerate([0, 10, 5]))
+    p = tmp_path / "t.gpx"
+    p.write_text('<?xml version="1.0"?><gpx version="1.1" creator="t" '
+                 'xmlns="http://www.topografix.com/GPX/1/1"><trk><trkseg>' + pts
+                 + "</trkseg></trk></gpx>")
+    with pytest.raises(TrackFileError, match="point 3: .* is before"):
+        load_track(p)
