@@ -299,3 +299,39 @@ def test_gpx_external_entities_are_not_read(tmp_path: Path) -> None:
     except TrackFileError:
         return  # refused: fine
     raise AssertionError(f"a GPX track with an external entity was accepted: {track}")
+
+
+def _strings_to(value: object, evil: str) -> object:
+    """Every string inside `value` replaced by `evil` (keys kept)."""
+    if isinstance(value, dict):
+        return {k: _strings_to(v, evil) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_strings_to(v, evil) for v in value]
+    if isinstance(value, str) and value not in ("nan", "inf", "-inf"):
+        return evil
+    return value
+
+
+@pytest.mark.integration
+@pytest.mark.timeout(120)
+def test_report_shows_recorded_text_as_text(tmp_path: Path) -> None:
+    """`report` writes HTML: text from the recording (metadata, events, state reasons,
+    the configuration, camera frames) must come out escaped, or the report would run the
+    recording's script in the reader's browser."""
+    evil = "<img src=x onerror=alert(1)><script>alert(2)</script>"
+    textual = ("event", "state", "config", "planner", "camera", "detection")
+
+    def mutate(topic: str, data: bytes) -> tuple[str, bytes]:
+        if topic in textual:
+            return topic, json.dumps(_strings_to(json.loads(data), evil)).encode()
+        return topic, data
+
+    rec = tmp_path / "evil.mcap"
+    rewrite_recording(SAMPLE, rec, mutate=mutate,
+                      metadata={"command": evil, "version": evil, "app": evil})
+    out = tmp_path / "r.html"
+    proc = cli("report", str(rec), "-o", str(out))
+    assert proc.returncode == 0, proc.stderr[-1500:]
+    html = out.read_text(encoding="utf-8")
+    assert evil not in html and "<script>alert" not in html and "<img src=x" not in html
+    assert html.count("&lt;img src=x") >= 5, "the recorded text is not in the report at all"
