@@ -335,3 +335,34 @@ def test_report_shows_recorded_text_as_text(tmp_path: Path) -> None:
     html = out.read_text(encoding="utf-8")
     assert evil not in html and "<script>alert" not in html and "<img src=x" not in html
     assert html.count("&lt;img src=x") >= 5, "the recorded text is not in the report at all"
+
+
+def _recording_with_topics(src: Path, dst: Path, topics: list[str]) -> None:
+    """A t3p recording (the sample's metadata) with one message on each of `topics`."""
+    with open(src, "rb") as f:
+        meta = next(m for m in make_reader(f).iter_metadata() if m.name == METADATA_NAME)
+    with open(dst, "wb") as out:
+        w = Writer(out, use_chunking=False, compression=CompressionType.NONE)
+        w.start(profile=PROFILE, library="t3p security test")
+        w.add_metadata(METADATA_NAME, dict(meta.metadata))
+        sid = w.register_schema("s", "jsonschema", b"{}")
+        for topic in topics:
+            cid = w.register_channel(topic, "json", sid)
+            w.add_message(cid, 1, b'{"t_s": 0.0, "x": 1}', 1, 1)
+        w.finish()
+
+
+@pytest.mark.xfail(strict=True, reason="recording/export.py names each file after the "
+                   "recorded channel, unchecked: a topic '/../x' or '//abs/path' writes "
+                   "x.csv outside the --csv folder (reported to the lead; the fix is to "
+                   "refuse channel names that are not plain file names)")
+def test_export_writes_only_inside_its_folder(tmp_path: Path) -> None:
+    rec = tmp_path / "evil.mcap"
+    outside = tmp_path / "elsewhere" / "abs"
+    outside.parent.mkdir()
+    _recording_with_topics(SAMPLE, rec, ["/../escaped", "/" + str(outside)])
+    folder = tmp_path / "out" / "csv"
+    proc = cli("recording", "export", str(rec), "--csv", str(folder))
+    written = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*.csv"))
+    escaped = [p for p in written if not p.startswith("out/csv/")]
+    assert not escaped, f"export wrote outside {folder}: {escaped} (exit {proc.returncode})"
