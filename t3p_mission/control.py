@@ -219,6 +219,8 @@ def core_from_settings(settings: dict) -> ControlCore:
     Raises BadInputError naming the key when the dict is not such settings."""
     from planner.errors import BadInputError
     from planner.registry import make_planner
+    if not isinstance(settings, dict):
+        raise BadInputError(f"control settings: must be an object, got {type(settings).__name__}")
     try:
         profile = VehicleProfile(**settings["profile"])
         estimator = EstimatorConfig(**settings["estimator"])
@@ -227,5 +229,5 @@ def core_from_settings(settings: dict) -> ControlCore:
                            heading_leash_rad=float(settings["heading_leash_rad"]))
     except KeyError as exc:
         raise BadInputError(f"control settings: missing key {exc.args[0]!r}") from None
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, AttributeError, OverflowError) as exc:
         raise BadInputError(f"control settings: {exc}") from None

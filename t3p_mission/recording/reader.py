@@ -7,6 +7,11 @@ summary is not needed, so a file cut by a crash or `kill -9` reads up to the cut
 are damaged before the end (an unknown record type, a record longer than any t3p writes,
 a message that is not JSON), raises `RecordingError` with one line. Damage inside a
 number of a JSON message is not detectable (unchunked MCAP has no per-message CRC).
+
+The messages of the channels that replay and report read (control, truth, estimate,
+planner, telemetry's numbers are not read) are checked against the layout the recorder
+writes (`_LAYOUTS`): a message without a field they need, or with a field of the wrong
+JSON type, is damage too, so that those tools never meet a KeyError or a TypeError.
 """
 
 from __future__ import annotations
@@ -34,6 +39,80 @@ log = logging.getLogger(__name__)
 #: MCAP opcodes defined by the spec (0x01-0x10); anything else inside a file that claims
 #: to be ours is damage, not an extension we should skip.
 _KNOWN_OPCODES = frozenset(range(0x01, 0x11))
+
+
+# --- message layouts -------------------------------------------------------------------
+#
+# A layout maps a key to its kind: "num" (a JSON number, or one of the strings "nan",
+# "inf", "-inf", which the codec has already turned into floats), "int", "bool", "str",
+# "obj" (any object), a nested layout (an object with those keys), or ("list", layout).
+# A trailing "?" (or Opt(...)) means the key may be missing or null.
+
+
+class Opt:
+    """An optional (missing or null) field of kind `kind`."""
+
+    __slots__ = ("kind",)
+
+    def __init__(self, kind: Any) -> None:
+        self.kind = kind
+
+
+_POINT = {"east_m": "num", "north_m": "num"}
+_CIRCLE = {"centre": _POINT, "radius_m": "num", "direction": Opt("int")}
+_LAYOUTS: dict[str, dict[str, Any]] = {
+    "control": {
+        "t_s": "num",
+        "uav": {"t_s": "num", "east_m": "num", "north_m": "num", "heading_rad": "num",
+                "speed_m_s": "num"},
+        "measurement": {"t_s": "num", "range_m": "num", "bearing_rad": "num",
+                        "range_var_m2": "num", "bearing_var_rad2": "num", "valid": "bool",
+                        "reason": Opt("str")},
+        "output": {"command": Opt("obj")},
+    },
+    "truth": {"t_s": Opt("num"), "east_m": "num", "north_m": "num"},
+    "estimate": {"east_m": "num", "north_m": "num", "valid": "bool"},
+    "planner": {"mode": Opt("str"), "circles_planned": Opt("int"),
+                "transfers_flown": Opt("int"), "cross_track_m": Opt("num"),
+                "circle": Opt(_CIRCLE), "pending_circle": Opt(_CIRCLE),
+                "switch_point": Opt(_POINT), "transfer_path": Opt(("list", _POINT))},
+    "state": {"t_s": Opt("num"), "new": Opt("str"), "reason": Opt("str")},
+    "event": {"t_s": Opt("num"), "kind": Opt("str"), "message": Opt("str")},
+}
+
+
+def _is(kind: Any, v: Any) -> bool:
+    if isinstance(kind, Opt):
+        return v is None or _is(kind.kind, v)
+    if isinstance(kind, dict):
+        return isinstance(v, dict) and _layout_problem(kind, v) == ""
+    if isinstance(kind, tuple):
+        return isinstance(v, list) and all(_is(kind[1], x) for x in v)
+    if kind == "num":
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+    if kind == "int":
+        return isinstance(v, int) and not isinstance(v, bool)
+    if kind == "bool":
+        return isinstance(v, bool)
+    if kind == "str":
+        return isinstance(v, str)
+    return isinstance(v, dict)      # "obj"
+
+
+def _layout_problem(layout: dict[str, Any], msg: dict) -> str:
+    """The first field of `msg` that does not fit `layout` ("" when all fit)."""
+    for key, kind in layout.items():
+        v = msg.get(key)
+        if key not in msg and not isinstance(kind, Opt):
+            return f"no field {key!r}"
+        if isinstance(kind, dict) and isinstance(v, dict):
+            sub = _layout_problem(kind, v)
+            if sub:
+                return f"{key}: {sub}"
+            continue
+        if not _is(kind, v):
+            return f"field {key!r} is {type(v).__name__} {str(v)[:40]!r}"
+    return ""
 
 
 class RecordingError(BadInputError):
@@ -224,9 +303,19 @@ def _add_message(p: Path, start: int, rec: Recording, topics: dict[int, str],
     except (ValueError, UnicodeDecodeError):
         raise RecordingError(f"{p}: damaged recording at byte {start}: "
                              f"a {topic} message is not valid JSON") from None
+    except RecursionError:
+        raise RecordingError(f"{p}: damaged recording at byte {start}: "
+                             f"a {topic} message is nested too deeply") from None
     if not isinstance(msg, dict):
         raise RecordingError(f"{p}: damaged recording at byte {start}: "
                              f"a {topic} message is not a JSON object")
+    layout = _LAYOUTS.get(topic)
+    if layout is not None:
+        why = _layout_problem(layout, msg)
+        if why:
+            raise RecordingError(f"{p}: damaged recording at byte {start}: "
+                                 f"{topic} message {len(rec.channels[topic])}: {why}")
     t = msg.get("t_s")
-    t_s = float(t) if isinstance(t, (int, float)) else r.log_time / 1e9
+    t_s = float(t) if isinstance(t, (int, float)) and not isinstance(t, bool) \
+        else r.log_time / 1e9
     rec.channels[topic].append((t_s, msg))

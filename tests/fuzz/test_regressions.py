@@ -162,3 +162,49 @@ def test_gpx_with_times_out_of_order_is_refused(tmp_path) -> None:
                  + "</trkseg></trk></gpx>")
     with pytest.raises(TrackFileError, match="point 3: .* is before"):
         load_track(p)
+
+
+# --- recordings -----------------------------------------------------------------------
+
+def _one_message_recording(tmp_path, channel: str, payload: bytes, with_settings: bool = True):
+    from t3p_mission.control import core_settings
+    from t3p_mission.recording import Recorder
+    from planner.models import PROFILES
+    p = tmp_path / "r.mcap"
+    with Recorder(p, {"command": "regression"}) as r:
+        if with_settings:
+            r.record_control_settings(core_settings(PROFILES["multicopter"], "acs-vf"))
+        r._put(channel, 1.0, payload)
+    return p
+
+
+def test_deeply_nested_json_message_is_a_recording_error(tmp_path) -> None:
+    """json.loads raised RecursionError out of read_recording."""
+    from t3p_mission.recording import RecordingError, read_recording
+    p = _one_message_recording(tmp_path, "event", b"[" * 100000 + b"]" * 100000)
+    with pytest.raises(RecordingError, match="nested too deeply"):
+        read_recording(p)
+
+
+def test_control_message_without_uav_is_a_recording_error(tmp_path) -> None:
+    """An empty control message read fine and then raised KeyError 'uav' in the report's
+    flight log (flightlog.from_recording) and in replay."""
+    from t3p_mission.recording import RecordingError, read_recording
+    p = _one_message_recording(tmp_path, "control", b"{}")
+    with pytest.raises(RecordingError, match="control message 0: no field 't_s'"):
+        read_recording(p)
+
+
+def test_truth_message_with_a_string_position_is_a_recording_error(tmp_path) -> None:
+    from t3p_mission.recording import RecordingError, read_recording
+    p = _one_message_recording(tmp_path, "truth", b'{"t_s": 1.0, "east_m": "x", "north_m": 0}')
+    with pytest.raises(RecordingError, match="truth message 0: field 'east_m' is str"):
+        read_recording(p)
+
+
+@pytest.mark.parametrize("settings", [[1, 2], 7, {"profile": None}, {"profile": {}, "estimator": []}])
+def test_garbage_control_settings_is_a_bad_input_error(settings) -> None:
+    """core_from_settings let AttributeError ('list' object has no attribute 'get') out."""
+    from t3p_mission.control import core_from_settings
+    with pytest.raises(BadInputError, match="control settings"):
+        core_from_settings(settings)
