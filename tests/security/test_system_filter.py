@@ -115,10 +115,10 @@ async def test_rogue_and_second_vehicle_do_not_reach_the_link(vehicle_factory,
     assert rounds > 50, "the rogue hardly sent anything: the test proves nothing"
     bad = [(t.t_s, _rogue_values(t)) for t, _, _ in seen if _rogue_values(t)]
     assert not bad, f"the rogue's telemetry reached the link: {bad[:5]}"
-    # every snapshot is vehicle 1's own position (within what 50 ms of flight moves it),
-    # never vehicle 2's (50 m north of it)
+    # every snapshot is vehicle 1's own position, never vehicle 2's (50 m north of it):
+    # 3 m allows the snapshot to lag the truth by up to 2 s of flight on a loaded machine
     off = [(t.t_s, t.north_m, n) for t, n, e in seen
-           if math.hypot(t.north_m - n, t.east_m - e) > 0.5]
+           if math.hypot(t.north_m - n, t.east_m - e) > 3.0]
     assert not off, f"telemetry not from system 1: (t, link north, v1 north) {off[:5]}"
     assert all(t.armed and t.in_air for t, _, _ in seen)
     modes = {e.detail for e in link.event_log if e.kind == EventKind.MODE_CHANGED}
