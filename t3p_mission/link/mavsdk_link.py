@@ -173,6 +173,7 @@ class MavsdkLink:
         # latest telemetry pieces
         self._last_rx_mono = -math.inf
         self._pvn: tuple[float, ...] = (math.nan,) * 6   # last good N, E, D, vN, vE, vD
+        self._pvn_t_s = math.nan                          # when it arrived (link clock)
         self._pos: tuple[float, ...] = (math.nan,) * 4   # last good lat, lon, alt, rel alt
         self._heading_deg = math.nan
         #: telemetry values dropped at the boundary (kind -> count) and the last warning
@@ -324,6 +325,7 @@ class MavsdkLink:
             self._drop_telemetry("position_velocity_ned", why)
             return
         self._pvn = vals
+        self._pvn_t_s = self._clock.now()
         self._publish()
 
     def _on_position(self, pos: Any) -> None:
@@ -434,7 +436,7 @@ class MavsdkLink:
         snap = Telemetry(
             self._clock.now(), *self._pvn, *self._pos,
             self._heading_deg, self._mode, self._armed, self._in_air, self._health,
-            self._link_state, self._offboard_state)
+            self._link_state, self._offboard_state, self._pvn_t_s)
         self._latest = snap
         for q in self._tel_queues:
             if q.full():

@@ -181,7 +181,12 @@ class Health:
 @dataclass(frozen=True, slots=True)
 class Telemetry:
     """The vehicle as the link last heard it. NED metres from home, NED m/s,
-    geodetic degrees and metres, heading in degrees; `t_s` is the link's clock."""
+    geodetic degrees and metres, heading in degrees; `t_s` is the link's clock.
+
+    `t_s` is when the snapshot was made (a mode or arming change makes one too);
+    `position_t_s` is when its local position and velocity arrived (NaN: never): the
+    link drops bad position values, so a snapshot can carry an old position and the
+    difference is its age."""
 
     t_s: float
     north_m: float
@@ -201,6 +206,7 @@ class Telemetry:
     health: Health
     link_state: LinkState
     offboard_state: OffboardState
+    position_t_s: float = math.nan
 
     # --- the planner's frame (HPCS), converted with planner.geometry only
 
@@ -217,6 +223,10 @@ class Telemetry:
     def heading_rad(self) -> float:
         return yaw_deg_to_heading_rad(self.heading_deg) if math.isfinite(self.heading_deg) \
             else math.nan
+
+    def position_age_s(self, now_s: float) -> float:
+        """How old the local position is at `now_s` (inf when there never was one)."""
+        return now_s - self.position_t_s if math.isfinite(self.position_t_s) else math.inf
 
     @property
     def ground_speed_m_s(self) -> float:

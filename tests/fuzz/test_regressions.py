@@ -208,3 +208,23 @@ def test_garbage_control_settings_is_a_bad_input_error(settings) -> None:
     from t3p_mission.control import core_from_settings
     with pytest.raises(BadInputError, match="control settings"):
         core_from_settings(settings)
+
+
+def test_snapshot_after_a_dropped_position_says_how_old_the_position_is() -> None:
+    """With bad positions dropped, a mode change re-publishes the last good position
+    with a fresh t_s; position_t_s keeps the time the position really arrived."""
+    import types
+
+    from t3p_mission.clock import SimClock
+    from t3p_mission.link.mavsdk_link import MavsdkLink
+    ns = types.SimpleNamespace
+    clock = SimClock()
+    link = MavsdkLink(clock=clock)
+    vel = ns(north_m_s=0.0, east_m_s=0.0, down_m_s=0.0)
+    link._on_pvn(ns(position=ns(north_m=1.0, east_m=2.0, down_m=-10.0), velocity=vel))
+    clock.advance(3.0)
+    link._on_pvn(ns(position=ns(north_m=math.nan, east_m=2.0, down_m=-10.0), velocity=vel))
+    link._on_mode(ns(name="HOLD"))
+    tel = link.latest()
+    assert tel.t_s == 3.0 and tel.position_t_s == 0.0 and tel.north_m == 1.0
+    assert tel.position_age_s(clock.now()) == 3.0
