@@ -83,6 +83,19 @@ def from_jsonable(value: Any) -> Any:
     return value
 
 
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not strict JSON (the codec writes non-finite floats as strings)")
+
+
+def _strict_float(text: str) -> float:
+    x = float(text)
+    if not math.isfinite(x):
+        raise ValueError(f"number {text[:20]} does not fit a double")
+    return x
+
+
 def decode(data: bytes) -> Any:
-    """Inverse of `encode` (raises ValueError on anything that is not such JSON)."""
-    return from_jsonable(json.loads(data))
+    """Inverse of `encode` (raises ValueError on anything that is not such JSON: also
+    the non-standard NaN/Infinity literals Python's json accepts by default, and numbers
+    that overflow a double; RecursionError on absurd nesting)."""
+    return from_jsonable(json.loads(data, parse_constant=_no_constant, parse_float=_strict_float))

@@ -228,3 +228,12 @@ def test_snapshot_after_a_dropped_position_says_how_old_the_position_is() -> Non
     tel = link.latest()
     assert tel.t_s == 3.0 and tel.position_t_s == 0.0 and tel.north_m == 1.0
     assert tel.position_age_s(clock.now()) == 3.0
+
+
+@pytest.mark.parametrize("raw", [b'{"t_s": NaN}', b'{"t_s": -Infinity}', b'{"t_s": 1e999}'])
+def test_codec_refuses_non_strict_json(raw) -> None:
+    """decode accepted Python's NaN/Infinity literals and numbers overflowing to inf,
+    although the codec itself writes non-finite floats as strings."""
+    from t3p_mission.recording.codec import decode
+    with pytest.raises(ValueError):
+        decode(raw)
