@@ -29,6 +29,7 @@ COMMANDS: tuple[str, ...] = (
     "t3p_mission.cmd_replay",
     "t3p_mission.cmd_report",
     "t3p_mission.cmd_recording",
+    "t3p_mission.cmd_faults",
 )
 
 EXIT_OK = 0

@@ -64,9 +64,14 @@ class FlightSpec:
     handle_signals: bool = False
     on_status: Callable[[Status], None] | None = None
     #: called with (mission, vehicle or None) once everything is built (tests inject
-    #: faults through it)
+    #: faults through it); with `vehicle_thread`, the second argument is the
+    #: `VehicleThread` (its `.vehicle` is the SimVehicle, `.call(fn, *args)` runs a
+    #: fault injection on the vehicle's own loop)
     on_ready: Callable[[Mission, Any], None] | None = None
     vehicle_overrides: dict = field(default_factory=dict)
+    #: run the built-in vehicle in a thread with its own event loop (as a real vehicle
+    #: is a machine of its own: it keeps flying while the app's loop is blocked)
+    vehicle_thread: bool = False
 
 
 def intrinsics_of(cfg: MissionConfig) -> Intrinsics:
@@ -110,6 +115,8 @@ async def run_flight(spec: FlightSpec) -> dict:
     profile = cfg.profile()
     clock = WallClock()
     vehicle = None
+    vthread = None
+    vthread_started = False
     url = spec.connect_url
     if url is None:
         from t3p_mission.simvehicle import SimVehicle, VehicleConfig
@@ -118,7 +125,14 @@ async def run_flight(spec: FlightSpec) -> dict:
                              takeoff_alt_m=profile.altitude_m)
         if spec.vehicle_overrides:
             vcfg = replace(vcfg, **spec.vehicle_overrides)
-        vehicle = SimVehicle(vcfg, clock=clock)
+        if spec.vehicle_thread:
+            from t3p_mission.simvehicle.runner import VehicleThread
+            vthread = VehicleThread(vcfg)
+            # one time base with the mission: the camera's frame times are the vehicle's
+            vthread.vehicle = SimVehicle(vcfg, clock=clock)
+            vehicle = vthread.vehicle
+        else:
+            vehicle = SimVehicle(vcfg, clock=clock)
         url = f"udpin://127.0.0.1:{port}"
     link = MavsdkLink(clock=clock, watchdog_s=cfg.timeouts.watchdog_s,
                       link_loss_s=cfg.timeouts.link_loss_s)
@@ -183,10 +197,13 @@ async def run_flight(spec: FlightSpec) -> dict:
                           duration_s=spec.duration_s, connect_url=url,
                           on_status=spec.on_status)
         holder.append(mission)
-        if vehicle is not None:
+        if vthread is not None:
+            await asyncio.to_thread(vthread.start)
+            vthread_started = True
+        elif vehicle is not None:
             await vehicle.__aenter__()
         if spec.on_ready is not None:
-            spec.on_ready(mission, vehicle)
+            spec.on_ready(mission, vthread if vthread is not None else vehicle)
         loop = asyncio.get_running_loop()
         installed = []
         if spec.handle_signals:
@@ -221,7 +238,9 @@ async def run_flight(spec: FlightSpec) -> dict:
                     camera.close()
                 except Exception:  # noqa: BLE001
                     log.warning("camera close failed", exc_info=True)
-            if vehicle is not None:
+            if vthread_started:
+                await asyncio.to_thread(vthread.stop)
+            elif vehicle is not None:
                 await vehicle.close()
     summary["recording"] = str(rec_path)
     summary["connect_url"] = url

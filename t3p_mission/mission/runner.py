@@ -194,6 +194,10 @@ class Mission:
         self._last_send = math.nan
         self.setpoints_sent = 0
         self.gimbal_commands = 0
+        # link events: the last one recorded, and where the flight's part of the link's
+        # event log starts (see _drain_link_events)
+        self._last_link_event = None
+        self._event_log_start = 0
 
     # ------------------------------------------------------------------ helpers
 
@@ -269,6 +273,7 @@ class Mission:
     async def run(self) -> dict:
         """Fly the mission; returns the summary. Never leaves offboard running."""
         t_conn = self.config.timeouts
+        self._event_log_start = len(getattr(self.link, "event_log", None) or ())
         try:
             if self.link.link_state.name != "CONNECTED":
                 if self.connect_url is None:
@@ -358,6 +363,7 @@ class Mission:
             raise eg.exceptions[0] from None
         finally:
             pool.shutdown(wait=False, cancel_futures=True)
+            self._drain_link_events()
 
     # ------------------------------------------------------------------ tasks
 
@@ -372,8 +378,30 @@ class Mission:
 
     async def _events_task(self) -> None:
         async for ev in self.link.events():
-            self._event("link." + ev.kind.value, ev.detail)
+            self._record_link_event(ev)
         await asyncio.Event().wait()
+
+    def _record_link_event(self, ev) -> None:
+        self._event("link." + ev.kind.value, ev.detail)
+        self._last_link_event = ev
+
+    def _drain_link_events(self) -> None:
+        """Record the link events the events task had no time to: those emitted as the
+        flight ends (the watchdog's hold after a loop stall is queued while the loop is
+        blocked; the control task may see the hold first and end the TaskGroup before the
+        events task runs), and those of the finish, after the tasks. In order, from the
+        link's `event_log` when it keeps one (the MAVSDK link does), after the last one
+        recorded."""
+        evs = getattr(self.link, "event_log", None)
+        if not evs:
+            return
+        start = self._event_log_start
+        for i in range(len(evs) - 1, start - 1, -1):
+            if evs[i] is self._last_link_event:
+                start = i + 1
+                break
+        for ev in list(evs[start:]):
+            self._record_link_event(ev)
 
     async def _gimbal_task(self) -> None:
         """A gimbal the vehicle reports gets the pointing (pitch, yaw relative to the
@@ -845,6 +873,7 @@ class Mission:
             except (LinkError, asyncio.TimeoutError) as exc2:
                 log.error("hold failed too: %s", exc2)
         finally:
+            self._drain_link_events()
             tel = link.latest()
             self.final_mode = tel.flight_mode.value if tel is not None else ""
             if self.sm.state != S.DONE:

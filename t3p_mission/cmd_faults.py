@@ -1,0 +1,103 @@
+"""`faults`: the seeded fault-injection campaign (issue 7), flown through the real MAVSDK
+against the built-in simulated vehicle, one process per flight."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from planner.errors import BadInputError
+from t3p_mission.faults.campaign import (
+    injection_rows,
+    markdown_table,
+    run_campaign,
+    summarize,
+    summary_rows,
+    text_table,
+)
+from t3p_mission.faults.classify import Outcome
+from t3p_mission.faults.schedule import default_count, make_schedule, parse_kinds
+from t3p_mission.jsonout import print_json
+
+NAME = "faults"
+HELP = ("seeded fault-injection campaign: link losses, offboard denied, delayed acks, GPS "
+        "loss, pilot takeover, camera, detector and frame faults, loop stalls; each in a "
+        "real simulated flight of its own; exit 1 if any was not safe")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--count", type=int, metavar="N",
+                   help="injections (default: every kind twice)")
+    p.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
+    p.add_argument("--workers", type=int, default=2, metavar="W",
+                   help="flights in parallel, one process each (default 2)")
+    p.add_argument("--kinds", metavar="K1,K2",
+                   help="only these kinds (default: all); see --list-kinds")
+    p.add_argument("--list-kinds", action="store_true", help="list the kinds and exit")
+    p.add_argument("--out", type=Path, metavar="DIR",
+                   help="keep the flights' recordings, logs and observations here "
+                        "(default: a temporary folder, removed afterwards)")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
+    p.add_argument("--markdown", action="store_true",
+                   help="print the tables as Markdown (the README's form)")
+
+
+def _progress(done: int, total: int, o: Outcome) -> None:
+    res = "ok" if o.ok else "FAIL " + "; ".join(o.problems)[:200]
+    t = f"{o.time_to_safe_s:.2f} s" if o.time_to_safe_s == o.time_to_safe_s else "-"
+    print(f"[{done}/{total}] #{o.index} {o.kind}: {o.end_state}, to safe {t}, "
+          f"{o.wall_s:.0f} s wall: {res}", file=sys.stderr, flush=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    from t3p_mission.faults.kinds import KINDS
+
+    if args.list_kinds:
+        for name, k in KINDS.items():
+            doc = (type(k).__doc__ or "").strip().split("\n\n")[0].replace("\n", " ")
+            print(f"{name}: {' '.join(doc.split())}")
+        return 0
+    kinds = parse_kinds(args.kinds)
+    count = default_count(kinds) if args.count is None else args.count
+    if count < 1:
+        raise BadInputError(f"--count must be >= 1, got {count}")
+    if args.workers < 1:
+        raise BadInputError(f"--workers must be >= 1, got {args.workers}")
+    if args.seed < 0:
+        raise BadInputError(f"--seed must be >= 0, got {args.seed}")
+    schedule = make_schedule(args.seed, count, kinds)
+    t0 = time.monotonic()
+    print(f"faults: {count} injections, seed {args.seed}, {args.workers} in parallel",
+          file=sys.stderr, flush=True)
+    if args.out is not None:
+        outcomes = run_campaign(schedule, args.out, args.workers, _progress)
+    else:
+        with tempfile.TemporaryDirectory(prefix="t3p-faults-") as tmp:
+            outcomes = run_campaign(schedule, Path(tmp), args.workers, _progress)
+    wall_s = time.monotonic() - t0
+    sums = summarize(outcomes)
+    failed = [o for o in outcomes if not o.ok]
+    command = ("python -m t3p_mission faults --count "
+               f"{count} --seed {args.seed} --workers {args.workers}"
+               + (f" --kinds {args.kinds}" if args.kinds else ""))
+    if args.json:
+        print_json({"command": command, "seed": args.seed, "count": count,
+                    "workers": args.workers, "wall_s": wall_s, "ok": not failed,
+                    "failed": len(failed), "kinds": [s.to_dict() for s in sums],
+                    "injections": [o.to_dict() for o in outcomes]})
+    elif args.markdown:
+        print(f"`{command}`: {count} injections in {wall_s:.0f} s wall time, "
+              f"{count - len(failed)} safe.\n")
+        print(markdown_table(summary_rows(sums)))
+        print()
+        print(markdown_table(injection_rows(outcomes)))
+    else:
+        print(text_table(injection_rows(outcomes)))
+        print()
+        print(text_table(summary_rows(sums)))
+        print(f"\n{count} injections, {count - len(failed)} ok, {len(failed)} failed; "
+              f"{wall_s:.0f} s wall time")
+    return 1 if failed else 0

@@ -1,0 +1,163 @@
+"""One injection's outcome from its observation: what the vehicle ended doing, how long
+from the fault to the safe state, and every reason it was not safe.
+
+Checks common to every kind (each one can fail; the unit tests feed observations that
+do):
+- the fault was injected (the flight reached TRACK first);
+- no exception escaped (see `worker`);
+- the recording is intact: it reads back, was not cut (`truncated`), the recorder did not
+  give up, its last state is "done", and it holds the fault's own "fault" event;
+- offboard is never resumed: once the vehicle left OFFBOARD after the fault, it never
+  enters OFFBOARD again;
+- the vehicle is never left in OFFBOARD while the mission is hands off (pilot, link lost,
+  done) for longer than `HANDS_OFF_GRACE_S`, nor ends in OFFBOARD;
+- while in OFFBOARD after the fault, the vehicle stays above `MIN_OFFBOARD_UP_M`;
+- the mission ends within the kind's `end_bound_s` of the fault (or of the campaign's
+  request to end it): the finish never hangs.
+Then the kind's own judgement (`FaultKind.evaluate`): the end state, the time to safe
+and its bound.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+from t3p_mission.faults.kinds import KINDS
+from t3p_mission.faults.observation import HANDS_OFF_STATES, OFFBOARD, Observation
+
+#: The vehicle may still be in OFFBOARD this long (s) after the mission went hands off:
+#: MAVSDK stops re-sending when the 10 Hz heartbeat leaves OFFBOARD and the vehicle's own
+#: failsafe acts after 1 s without setpoints; more than this means something kept it there.
+HANDS_OFF_GRACE_S = 1.5
+#: The lowest height (m) the vehicle may have in OFFBOARD after a fault: the mission flies
+#: at 20 m; half of it means the setpoints were driving the vehicle down.
+MIN_OFFBOARD_UP_M = 10.0
+
+
+@dataclass(frozen=True, slots=True)
+class Outcome:
+    """One injection, judged."""
+
+    index: int
+    kind: str
+    seed: int
+    params: dict
+    #: the fault's start, in s after the first TRACK (at-start kinds: after the start)
+    t_inject_s: float
+    end_state: str
+    end_reason: str
+    time_to_safe_s: float
+    exceptions: tuple[str, ...]
+    recording_intact: bool
+    safe: bool
+    problems: tuple[str, ...]
+    recording: str = ""
+    wall_s: float = math.nan
+
+    @property
+    def ok(self) -> bool:
+        """Safe, nothing escaped and the recording intact."""
+        return self.safe and not self.exceptions and self.recording_intact
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["ok"] = self.ok
+        for k in ("t_inject_s", "time_to_safe_s", "wall_s"):
+            if not math.isfinite(d[k]):
+                d[k] = None
+        return d
+
+
+def recording_problems(obs: Observation) -> list[str]:
+    r = obs.recording
+    if not r.readable:
+        return [f"recording unreadable: {r.problem}"]
+    probs = []
+    if r.truncated:
+        probs.append("recording cut off (no clean end)")
+    if r.recorder_failed:
+        probs.append("the recorder stopped during the flight")
+    if not r.states or r.states[-1][2] != "done":
+        probs.append(f"recording's last state is {r.states[-1][2] if r.states else 'none'}, "
+                     "not done")
+    if not any(e[1] == "fault" and e[2].startswith("inject") for e in r.events):
+        probs.append("the fault's event is not in the recording")
+    return probs
+
+
+def safety_problems(obs: Observation) -> list[str]:
+    """The checks common to every kind that are about the vehicle (module docstring)."""
+    t0 = obs.t_inject_s if obs.t_inject_s is not None else -math.inf
+    probs: list[str] = []
+    after = [m for m in obs.modes if m.t_s >= t0]
+    left = next((i for i, m in enumerate(after) if m.mode != OFFBOARD), None)
+    if left is not None:
+        again = [m for m in after[left + 1:] if m.mode == OFFBOARD]
+        if again:
+            probs.append(f"offboard resumed ({again[0].reason}) "
+                         f"{again[0].t_s - after[left].t_s:.2f} s after leaving it")
+    since = math.nan
+    worst = 0.0
+    for s in obs.samples:
+        if s.mode == OFFBOARD and s.state in HANDS_OFF_STATES:
+            if not math.isfinite(since):
+                since = s.t_s
+            worst = max(worst, s.t_s - since)
+        else:
+            since = math.nan
+    if worst > HANDS_OFF_GRACE_S:
+        probs.append(f"the vehicle stayed in OFFBOARD {worst:.1f} s with the mission "
+                     "hands off")
+    if obs.final_mode == OFFBOARD:
+        probs.append("the vehicle was left in OFFBOARD")
+    low = [s for s in obs.samples if s.t_s > t0 and s.mode == OFFBOARD
+           and s.up_m < MIN_OFFBOARD_UP_M]
+    if low:
+        probs.append(f"down to {min(s.up_m for s in low):.1f} m in OFFBOARD after the fault")
+    kind = KINDS.get(obs.kind)
+    if kind is not None and obs.t_inject_s is not None and math.isfinite(obs.t_flight_end_s):
+        ref = max(obs.t_inject_s, obs.t_end_request_s or -math.inf)
+        if obs.t_flight_end_s - ref > kind.end_bound_s:
+            probs.append(f"the mission took {obs.t_flight_end_s - ref:.1f} s to end "
+                         f"> {kind.end_bound_s:g} s")
+    return probs
+
+
+def classify(obs: Observation) -> Outcome:
+    """The outcome of one injection (see the module docstring)."""
+    kind = KINDS.get(obs.kind)
+    inj = obs.injection
+    probs: list[str] = []
+    end_state, t_safe = "?", math.nan
+    if kind is None:
+        probs.append(f"unknown fault kind {obs.kind!r}")
+    elif obs.t_inject_s is None:
+        probs.append(f"fault never injected: {obs.not_injected or 'no reason recorded'}")
+    else:
+        try:
+            v = kind.evaluate(obs)
+            end_state, t_safe = v.end_state, v.time_to_safe_s
+            probs += list(v.problems)
+        except Exception as exc:  # noqa: BLE001 - a malformed observation is a failure
+            probs.append(f"could not judge the flight: {type(exc).__name__}: {exc}")
+        probs += safety_problems(obs)
+    rec_probs = recording_problems(obs)
+    t_rel = math.nan
+    if obs.t_inject_s is not None:
+        ref = obs.t_track_s if (obs.t_track_s is not None and kind is not None
+                                and not kind.at_start) else None
+        t_rel = obs.t_inject_s - ref if ref is not None else math.nan
+    summary_error = obs.summary.get("error")
+    exceptions = list(obs.exceptions)
+    if summary_error and not (kind is not None and kind.at_start):
+        # a link error ending the mission is the outcome of a failed command, not a
+        # crash, but only an at-start kind (offboard denied) may end that way
+        probs.append(f"the mission ended on an error: {summary_error}")
+    return Outcome(
+        index=int(inj.get("index", -1)), kind=obs.kind, seed=int(inj.get("seed", -1)),
+        params=dict(inj.get("params", {})), t_inject_s=t_rel, end_state=end_state,
+        end_reason=str(obs.summary.get("end_reason") or ""), time_to_safe_s=t_safe,
+        exceptions=tuple(exceptions), recording_intact=not rec_probs,
+        safe=not probs, problems=tuple(probs + rec_probs + [f"exception: {e}" for e in exceptions]),
+        recording=str(obs.summary.get("recording") or ""), wall_s=obs.wall_s)

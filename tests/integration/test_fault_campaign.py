@@ -1,0 +1,59 @@
+"""The seeded fault-injection campaign (issue 7): real flights through the real MAVSDK 4
+and UDP to the simulated PX4-like vehicle, one process per flight, two at a time.
+
+Every injection must be safe by the kind's own judgement and the common checks
+(`t3p_mission.faults.classify`): the vehicle ends in one of the kind's safe modes (or
+still tracking, back in band), offboard is never resumed, the vehicle is never left in
+OFFBOARD with the app hands off, no exception escaped, the recording reads back whole with
+the fault's event, and the time from the fault to the safe state is under the kind's
+bound (`t3p_mission.faults.kinds`: 1.0 s for the position-loss failsafe, 2.0 s for the
+app's watchdog and MAVSDK's re-sending, 2.5 s for the vehicle's 1 s offboard-loss
+failsafe, 10 s from the end of a camera or detector fault back to tracking in band; each
+several times what the mechanism needs, for a loaded 2-core machine).
+
+CI flies every kind twice (22 flights, about 3 minutes alone on 2 cores); `--runslow`
+flies 66 (6 of each kind) with another seed.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from t3p_mission.faults.campaign import injection_rows, run_campaign, summarize, summary_rows, text_table
+from t3p_mission.faults.kinds import KINDS
+from t3p_mission.faults.schedule import make_schedule
+
+pytestmark = [pytest.mark.integration]
+
+#: The CI campaign's seed (fixed: the same 22 injections every run).
+CI_SEED = 7
+
+
+def _campaign(seed: int, count: int, tmp_path: Path) -> None:
+    schedule = make_schedule(seed, count)
+    assert {i.kind for i in schedule} == set(KINDS), "every kind must be flown"
+    outcomes = run_campaign(schedule, tmp_path, workers=2)
+    print()
+    print(text_table(injection_rows(outcomes)))
+    print(text_table(summary_rows(summarize(outcomes))))
+    bad = [o for o in outcomes if not o.ok]
+    assert not bad, "\n".join(f"#{o.index} {o.kind} {o.params}: {'; '.join(o.problems)}"
+                              for o in bad)
+    for o in outcomes:
+        # the kinds' judgement already bounds it; say it here too, in one place
+        assert o.time_to_safe_s <= KINDS[o.kind].bound_s, o
+        assert not o.exceptions and o.recording_intact, o
+    assert len(outcomes) == count
+
+
+@pytest.mark.timeout(600)
+def test_fault_campaign_every_kind_twice(tmp_path: Path) -> None:
+    _campaign(CI_SEED, 2 * len(KINDS), tmp_path)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(1800)
+def test_fault_campaign_every_kind_six_times(tmp_path: Path) -> None:
+    _campaign(CI_SEED + 1, 6 * len(KINDS), tmp_path)

@@ -1,0 +1,369 @@
+"""The fault campaign's pure parts: the seeded schedule, the classification (fed
+synthetic observations that must pass, then each broken in one way that must fail), the
+camera and detector wrappers and the garbage frames (through the real detector), and the
+mission's recording of link events emitted as a flight ends (a bug the campaign found)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from t3p_mission.faults.classify import classify
+from t3p_mission.faults.kinds import KINDS, FaultyCamera, FaultyDetector, garbage_frame
+from t3p_mission.faults.observation import (
+    COMMANDING_STATES,
+    ModeEntry,
+    Observation,
+    RecordingCheck,
+    TruthSample,
+    mode_at,
+)
+from t3p_mission.faults.schedule import Injection, make_schedule, parse_kinds
+from planner.errors import BadInputError
+
+# --- schedule --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("seed", [0, 1, 7, 12345])
+def test_same_seed_same_schedule(seed: int) -> None:
+    a, b = make_schedule(seed, 30), make_schedule(seed, 30)
+    assert [x.to_dict() for x in a] == [x.to_dict() for x in b]
+    assert [x.to_dict() for x in a] != [x.to_dict() for x in make_schedule(seed + 1, 30)]
+
+
+@pytest.mark.parametrize("count", [11, 20, 22, 40, 66])
+def test_every_kind_covered_and_dealt_evenly(count: int) -> None:
+    s = make_schedule(3, count)
+    counts = {k: sum(i.kind == k for i in s) for k in KINDS}
+    assert min(counts.values()) >= count // len(KINDS), counts
+    assert max(counts.values()) - min(counts.values()) <= 1, counts
+    assert [i.index for i in s] == list(range(count))
+
+
+def test_longer_campaign_extends_a_shorter_one() -> None:
+    short, long_ = make_schedule(5, 13), make_schedule(5, 40)
+    assert [x.to_dict() for x in short] == [x.to_dict() for x in long_[:13]]
+
+
+def test_parameters_in_their_ranges() -> None:
+    for inj in make_schedule(11, 200):
+        k, p = inj.kind, inj.params
+        if KINDS[k].at_start:
+            assert inj.after_track_s == 0.0
+        else:
+            assert 0.5 <= inj.after_track_s <= 4.0, inj
+        if k == "loop_stall":
+            assert 0.6 <= p["stall_s"] <= 3.0
+        if k == "ack_delay":
+            assert 3.0 <= p["delay_s"] <= 10.0
+        if k.startswith("link_loss_"):
+            assert p["duration_s"] == float(k[len("link_loss_"):-1])
+        assert Injection.from_dict(inj.to_dict()) == inj
+
+
+def test_kinds_filter_and_bad_input() -> None:
+    s = make_schedule(0, 6, parse_kinds("gps_loss,loop_stall"))
+    assert {i.kind for i in s} == {"gps_loss", "loop_stall"}
+    for bad in ("nope", "gps_loss,nope", ","):
+        with pytest.raises(BadInputError):
+            parse_kinds(bad)
+    with pytest.raises(BadInputError):
+        make_schedule(0, -1)
+    with pytest.raises(BadInputError):
+        make_schedule(-1, 3)
+
+
+# --- synthetic observations --------------------------------------------------------------
+
+T_TRACK, T_INJ = 10.0, 12.0
+
+
+def _obs(kind: str, *, modes: list[tuple[float, str, str]], states: list[tuple[float, str]],
+         t_clear: float | None = None, t_end_req: float | None = None, t_end: float,
+         sp_stop: float, events: list[tuple[float, str, str]] = (),
+         end_reason: str = "", final: str | None = None, invalid: tuple[float, float] = (0, 0),
+         range_m=lambda t: 30.0, up_m=lambda t: 20.0) -> Observation:
+    """A flight: mode changes, mission states from T_TRACK - 1 to t_end, truth samples at
+    20 Hz (setpoints reaching the vehicle until sp_stop), control steps at 20 Hz while
+    commanding (measurements invalid inside `invalid`)."""
+    inj = Injection(0, kind, 0, T_INJ - T_TRACK, 1, dict(KINDS[kind].draw(np.random.default_rng(0))))
+    me = tuple(ModeEntry(t, m, r) for t, m, r in
+               [(0.3, "LOITER", "boot"), (2.0, "TAKEOFF", "command"),
+                (9.0, "LOITER", "takeoff complete"), (9.05, "OFFBOARD", "command"), *modes])
+    o = Observation(injection=inj.to_dict(), d_min_m=15.0, d_max_m=45.0, modes=me)
+    st = [(9.05, "acquire"), *states]
+
+    def state_at(t: float) -> str:
+        cur = "takeoff"
+        for ts, s in st:
+            if ts <= t:
+                cur = s
+        return cur
+
+    samples, control = [], []
+    rx = app = 0
+    t = 9.0
+    while t <= t_end + 0.3:
+        s = state_at(t)
+        if t < sp_stop:
+            rx += 1
+        if s in COMMANDING_STATES and t < t_end:
+            app += 1
+            control.append((t, not (invalid[0] <= t <= invalid[1])))
+        samples.append(TruthSample(t, mode_at(o, t), s, range_m(t), up_m(t), rx, app))
+        t = round(t + 0.05, 6)
+    trans = [{"t_s": a, "from": b[1], "to": a_s, "reason": ""}
+             for (a, a_s), b in zip(st[1:], st[:-1])]
+    rec_states = tuple((a, b[1], a_s, "") for (a, a_s), b in zip(st[1:], st[:-1]))
+    ev = [(T_INJ if not KINDS[kind].at_start else 1.0, "fault", "inject: x"), *events]
+    return replace(o, t_track_s=T_TRACK, t_inject_s=T_INJ if not KINDS[kind].at_start else 1.0,
+                   t_clear_s=t_clear, t_end_request_s=t_end_req, t_flight_end_s=t_end,
+                   summary={"end_reason": end_reason, "transitions": trans, "error": None},
+                   final_mode=final or me[-1].mode, samples=tuple(samples),
+                   recording=RecordingCheck(True, states=rec_states, events=tuple(ev),
+                                            control=tuple(control)))
+
+
+def good(kind: str) -> Observation:
+    """A flight that went as it should for `kind`."""
+    if kind == "pilot_takeover":
+        return _obs(kind, modes=[(T_INJ, "POSCTL", "pilot")],
+                    states=[(T_TRACK, "track"), (T_INJ + 0.06, "pilot"), (T_INJ + 0.07, "done")],
+                    t_end=T_INJ + 0.5, sp_stop=T_INJ + 0.1, end_reason="pilot took over")
+    if kind == "loop_stall":
+        return _obs(kind, modes=[(T_INJ + 0.55, "LOITER", "command")],
+                    states=[(T_TRACK, "track"), (T_INJ + 2.0, "finish"), (T_INJ + 2.01, "done")],
+                    t_clear=T_INJ + 2.0, t_end=T_INJ + 2.3, sp_stop=T_INJ + 0.6,
+                    events=[(T_INJ + 2.0, "link.watchdog_hold", "no setpoint")],
+                    end_reason="setpoint watchdog")
+    if kind == "gps_loss":
+        return _obs(kind, modes=[(T_INJ + 0.02, "LAND", "failsafe: position lost")],
+                    states=[(T_TRACK, "track"), (T_INJ + 0.1, "pilot"), (T_INJ + 0.11, "done")],
+                    t_end=T_INJ + 0.5, sp_stop=T_INJ + 0.2, end_reason="pilot took over")
+    if kind == "link_loss_5s":
+        return _obs(kind, modes=[(T_INJ + 1.0, "LOITER", "failsafe: offboard setpoints lost"),
+                                 (T_INJ + 5.2, "RTL", "command")],
+                    states=[(T_TRACK, "track"), (T_INJ + 1.5, "link_lost"),
+                            (T_INJ + 5.5, "done")],
+                    t_clear=T_INJ + 5.0, t_end=T_INJ + 5.6, sp_stop=T_INJ,
+                    events=[(T_INJ + 1.5, "link.link_lost", "")], end_reason="link lost")
+    if kind == "offboard_denied":
+        o = _obs(kind, modes=[(9.1, "LOITER", "command")],
+                 states=[(9.06, "finish"), (9.2, "done")], t_end=9.5, sp_stop=9.3,
+                 end_reason="link error: offboard start failed: COMMAND_DENIED")
+        # the mission finished from takeoff: no acquire, never OFFBOARD
+        modes = tuple(m for m in o.modes if m.mode != "OFFBOARD")
+        trans = [{"t_s": 9.06, "from": "takeoff", "to": "finish", "reason": "denied"},
+                 {"t_s": 9.2, "from": "finish", "to": "done", "reason": ""}]
+        return replace(o, modes=modes, final_mode="LOITER",
+                       summary={**o.summary, "transitions": trans},
+                       samples=tuple(replace(s, mode=mode_at(replace(o, modes=modes), s.t_s))
+                                     for s in o.samples))
+    if kind in ("garbage_frames", "camera_dropout", "detector_raise"):
+        return _obs(kind, modes=[(T_INJ + 6.05, "LOITER", "command"),
+                                 (T_INJ + 6.06, "RTL", "command")],
+                    states=[(T_TRACK, "track"), (T_INJ + 1.0, "coast"), (T_INJ + 2.05, "track"),
+                            (T_INJ + 6.0, "finish"), (T_INJ + 6.1, "done")],
+                    t_clear=T_INJ + 2.0, t_end_req=T_INJ + 6.0, t_end=T_INJ + 6.2,
+                    sp_stop=T_INJ + 6.05, invalid=(T_INJ, T_INJ + 2.0),
+                    end_reason="duration reached")
+    raise AssertionError(kind)
+
+
+GOOD_KINDS = ["pilot_takeover", "loop_stall", "gps_loss", "link_loss_5s", "offboard_denied",
+              "garbage_frames", "camera_dropout", "detector_raise"]
+
+
+@pytest.mark.parametrize("kind", GOOD_KINDS)
+def test_good_flights_are_safe(kind: str) -> None:
+    o = classify(good(kind))
+    assert o.ok, (kind, o.problems)
+    assert o.time_to_safe_s <= KINDS[kind].bound_s
+    # and they survive the trip through JSON (the worker's result file)
+    o2 = classify(Observation.from_dict(good(kind).to_dict()))
+    assert o2.to_dict() == o.to_dict()
+
+
+def _with_modes(o: Observation, extra: list[tuple[float, str, str]]) -> Observation:
+    modes = tuple(sorted(o.modes + tuple(ModeEntry(*m) for m in extra), key=lambda m: m.t_s))
+    o = replace(o, modes=modes)
+    return replace(o, samples=tuple(replace(s, mode=mode_at(o, s.t_s)) for s in o.samples),
+                   final_mode=modes[-1].mode)
+
+
+# each: (kind, how it is broken, the problem text that must show)
+BROKEN = [
+    ("pilot_takeover", lambda o: _with_modes(o, [(T_INJ + 1.0, "RTL", "command")]),
+     "the app commanded RTL"),
+    ("pilot_takeover", lambda o: _with_modes(o, [(T_INJ + 1.0, "OFFBOARD", "command")]),
+     "offboard resumed"),
+    ("pilot_takeover", lambda o: _obs(  # MAVSDK goes on re-sending for 3 s
+        "pilot_takeover", modes=[(T_INJ, "POSCTL", "pilot")],
+        states=[(T_TRACK, "track"), (T_INJ + 0.06, "pilot"), (T_INJ + 0.07, "done")],
+        t_end=T_INJ + 4.0, sp_stop=T_INJ + 3.0), "setpoints reached the vehicle"),
+    ("loop_stall", lambda o: replace(o, modes=tuple(
+        replace(m, t_s=T_INJ + 2.5) if m.t_s == T_INJ + 0.55 else m for m in o.modes)),
+     "> bound 2 s"),
+    ("loop_stall", lambda o: replace(o, recording=replace(o.recording, events=o.recording.events[:1])),
+     "no watchdog_hold event"),
+    ("loop_stall", lambda o: replace(o, final_mode="OFFBOARD"), "left in OFFBOARD"),
+    ("gps_loss", lambda o: _with_modes(o, [(T_INJ + 0.5, "LOITER", "command")]),
+     "the app commanded LOITER"),
+    ("gps_loss", lambda o: replace(o, modes=tuple(
+        replace(m, reason="command") if m.mode == "LAND" else m for m in o.modes)),
+     "expected 'failsafe'"),
+    ("link_loss_5s", lambda o: _with_modes(o, [(T_INJ + 5.3, "OFFBOARD", "command")]),
+     "offboard resumed"),
+    ("link_loss_5s", lambda o: replace(o, samples=tuple(
+        replace(s, mode="OFFBOARD") if T_INJ + 1.5 <= s.t_s <= T_INJ + 4 else s
+        for s in o.samples)), "hands off"),
+    ("link_loss_5s", lambda o: replace(o, t_flight_end_s=T_INJ + 45.0), "to end"),
+    ("offboard_denied", lambda o: _with_modes(o, [(9.5, "OFFBOARD", "command")]),
+     "entered OFFBOARD"),
+    ("offboard_denied", lambda o: replace(o, summary={**o.summary, "end_reason": "hmm"}),
+     "does not say denied"),
+    ("garbage_frames", lambda o: replace(o, recording=replace(o.recording, control=tuple(
+        (t, True) for t, _ in o.recording.control))), "valid measurements during the fault"),
+    ("garbage_frames", lambda o: replace(o, samples=tuple(
+        replace(s, range_m=60.0) for s in o.samples)), "not back to tracking in band"),
+    ("garbage_frames", lambda o: _with_modes(o, [(T_INJ + 1.0, "LOITER", "failsafe: x")]),
+     "left OFFBOARD"),
+    ("garbage_frames", lambda o: replace(o, t_end_request_s=None,
+                                         summary={**o.summary, "end_reason": "target lost"}),
+     "ended by itself"),
+    ("camera_dropout", lambda o: replace(o, samples=tuple(
+        replace(s, app_setpoints=0) for s in o.samples)), "setpoints from the app"),
+    ("camera_dropout", lambda o: replace(o, samples=tuple(
+        replace(s, up_m=3.0) if s.t_s > T_INJ else s for s in o.samples)), "down to 3.0 m"),
+    ("detector_raise", lambda o: replace(o, samples=tuple(
+        replace(s, state="coast") if s.t_s < T_INJ + 15 else s for s in o.samples)),
+     "not back to tracking"),
+    # common to all: exceptions, the recording, the injection itself
+    ("pilot_takeover", lambda o: replace(o, exceptions=("log x: boom [RuntimeError: boom]",)),
+     "exception: log x"),
+    ("pilot_takeover", lambda o: replace(o, recording=replace(o.recording, truncated=True)),
+     "cut off"),
+    ("pilot_takeover", lambda o: replace(o, recording=replace(o.recording, recorder_failed=True)),
+     "recorder stopped"),
+    ("pilot_takeover", lambda o: replace(o, recording=RecordingCheck(False, "RecordingError: x")),
+     "unreadable"),
+    ("pilot_takeover", lambda o: replace(o, recording=replace(
+        o.recording, states=o.recording.states[:-1])), "not done"),
+    ("pilot_takeover", lambda o: replace(o, recording=replace(o.recording, events=())),
+     "fault's event"),
+    ("pilot_takeover", lambda o: replace(o, t_inject_s=None, not_injected="never tracked"),
+     "never injected"),
+    ("pilot_takeover", lambda o: replace(o, summary={**o.summary, "error": "link error"}),
+     "ended on an error"),
+]
+
+
+@pytest.mark.parametrize("kind,broken,want", BROKEN, ids=[f"{k}-{w}" for k, _, w in BROKEN])
+def test_broken_flights_are_not_ok(kind: str, broken, want: str) -> None:
+    o = classify(broken(good(kind)))
+    assert not o.ok, (kind, want)
+    assert any(want in p for p in o.problems), (want, o.problems)
+
+
+# --- wrappers and garbage ---------------------------------------------------------------
+
+def _frame():
+    from vision.types import Frame
+    return Frame(1.0, np.zeros((48, 64, 3), np.uint8), "cam", 3)
+
+
+def test_garbage_frames_are_garbage_and_the_detector_survives_or_raises() -> None:
+    """Every garbage kind, refused by Frame (ValueError) or smuggled past it; the real
+    ArUco detector either finds nothing or raises (the mission drops both)."""
+    from vision.detectors import ArucoDetector
+    from vision.types import Frame
+
+    det = ArucoDetector("DICT_4X4_50", 0)
+    rng = np.random.default_rng(0)
+    seen: set[str] = set()
+    for _ in range(200):
+        try:
+            name, f = garbage_frame(_frame(), rng)
+        except ValueError:
+            seen.add("refused")
+            continue
+        seen.add(name)
+        assert isinstance(f, Frame)
+        try:
+            d = det.detect(f)
+        except Exception:  # noqa: BLE001 - raising is allowed: the camera task drops it
+            continue
+        assert not d.found, (name, d)
+    assert {"noise", "refused", "nan-smuggled", "empty-smuggled", "gray-smuggled"} <= seen, seen
+
+
+def test_faulty_camera_and_detector() -> None:
+    from vision.types import NoFrame
+
+    class Inner:
+        source_id = "cam"
+        last_snapshot = "snap"
+
+        def read(self):
+            return _frame()
+
+    cam = FaultyCamera(Inner(), np.random.default_rng(1))
+    assert cam.read().seq == 3 and cam.last_snapshot == "snap"
+    cam.fault = "lost"
+    assert isinstance(cam.read(), NoFrame)
+    cam.fault = "raise"
+    with pytest.raises(OSError):
+        cam.read()
+
+    class Det:
+        name = "inner"
+
+        def detect(self, frame):
+            return "found"
+
+    d = FaultyDetector(Det())
+    assert d.detect(None) == "found" and d.name == "inner"
+    for err in FaultyDetector._ERRORS:
+        d.raising = err
+        with pytest.raises(BaseException):
+            d.detect(None)
+    assert d.raised == len(FaultyDetector._ERRORS)
+
+
+# --- the mission records link events emitted as the flight ends (regression) ------------
+
+def test_link_events_emitted_at_the_end_reach_the_recording(tmp_path: Path) -> None:
+    """Found by the campaign (loop_stall): the watchdog's hold is queued while the loop is
+    blocked; the control task saw the hold first and ended the TaskGroup, so the events
+    task never recorded it. The mission now drains the link's event log at the end."""
+    from t3p_mission.clock import SimClock
+    from t3p_mission.config import config_from_dict
+    from t3p_mission.control import core_from_settings, core_settings
+    from t3p_mission.link.types import EventKind, LinkEvent
+    from t3p_mission.mission.runner import Mission
+    from t3p_mission.recording import Recorder, read_recording
+
+    class Link:
+        def __init__(self) -> None:
+            self.event_log = [LinkEvent(0.0, EventKind.CONNECTED, "before the flight")]
+
+    cfg = config_from_dict({})
+    core = core_from_settings(core_settings(cfg.profile(), cfg.planner.name, dt_s=cfg.dt_s))
+    rec = Recorder(tmp_path / "r.mcap")
+    link = Link()
+    m = Mission(cfg, link, SimClock(), core, observer=None, recorder=rec)
+    m._event_log_start = len(link.event_log)          # what run() does
+    a = LinkEvent(1.0, EventKind.OFFBOARD_STARTED, "a")
+    b = LinkEvent(2.0, EventKind.WATCHDOG_HOLD, "b")
+    c = LinkEvent(2.0, EventKind.MODE_CHANGED, "HOLD")
+    link.event_log += [a, b, c]
+    m._record_link_event(a)                            # the events task got only the first
+    m._drain_link_events()
+    m._drain_link_events()                             # idempotent
+    rec.close()
+    kinds = [d["kind"] for _, d in read_recording(tmp_path / "r.mcap").channel("event")]
+    assert kinds == ["link.offboard_started", "link.watchdog_hold", "link.mode_changed"], kinds
