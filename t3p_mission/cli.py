@@ -23,6 +23,7 @@ COMMANDS: tuple[str, ...] = (
     "t3p_mission.cmd_simulate",
     "t3p_mission.cmd_compare",
     "t3p_mission.cmd_bench",
+    "t3p_mission.cmd_soak",
     "t3p_mission.cmd_sim_vehicle",
     "t3p_mission.cmd_track_eval",
     "t3p_mission.cmd_predict_eval",
