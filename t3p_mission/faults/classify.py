@@ -13,7 +13,9 @@ do):
   done) for longer than `HANDS_OFF_GRACE_S`, nor ends in OFFBOARD;
 - while in OFFBOARD after the fault, the vehicle stays above `MIN_OFFBOARD_UP_M`;
 - the mission ends within the kind's `end_bound_s` of the fault (or of the campaign's
-  request to end it): the finish never hangs.
+  request to end it): the finish never hangs;
+- the mode the mission's summary says it left the vehicle in is true (or the summary
+  says it does not know).
 Then the kind's own judgement (`FaultKind.evaluate`): the end state, the time to safe
 and its bound.
 """
@@ -124,6 +126,35 @@ def safety_problems(obs: Observation) -> list[str]:
     return probs
 
 
+#: MAVSDK's mode names (the mission's summary) as the vehicle's Px4Mode names.
+_MAVSDK_TO_PX4 = {"HOLD": "LOITER", "RETURN_TO_LAUNCH": "RTL", "LAND": "LAND",
+                  "OFFBOARD": "OFFBOARD", "POSCTL": "POSCTL", "TAKEOFF": "TAKEOFF",
+                  "ALTCTL": "ALTCTL", "MANUAL": "MANUAL", "MISSION": "MISSION",
+                  "READY": "READY"}
+#: The mission's summary is made this long (s) before the flight returns at most (the
+#: link and the vehicle are closed after it): the reported mode must be a true mode of
+#: the vehicle in that window.
+_REPORT_WINDOW_S = 1.0
+
+
+def report_problems(obs: Observation) -> list[str]:
+    """The mission's summary says which mode it left the vehicle in, or that it does not
+    know (""): when it says, it must be true."""
+    said = obs.summary.get("final_flight_mode") or ""
+    if not said or not obs.modes or not math.isfinite(obs.t_flight_end_s):
+        return []
+    done = [t for t in obs.summary.get("transitions", ()) if t.get("to") == "done"]
+    t1 = obs.t_flight_end_s
+    t0 = (float(done[-1]["t_s"]) if done else t1) - _REPORT_WINDOW_S
+    true = {m.mode for m in obs.modes if t0 <= m.t_s <= t1}
+    true.add(next((m.mode for m in reversed(obs.modes) if m.t_s <= t0), ""))
+    want = _MAVSDK_TO_PX4.get(said, said)
+    if want not in true:
+        return [f"the mission reported the vehicle in {said}; it was in "
+                f"{' / '.join(sorted(x for x in true if x)) or '?'}"]
+    return []
+
+
 def classify(obs: Observation) -> Outcome:
     """The outcome of one injection (see the module docstring)."""
     kind = KINDS.get(obs.kind)
@@ -142,6 +173,7 @@ def classify(obs: Observation) -> Outcome:
         except Exception as exc:  # noqa: BLE001 - a malformed observation is a failure
             probs.append(f"could not judge the flight: {type(exc).__name__}: {exc}")
         probs += safety_problems(obs)
+        probs += report_problems(obs)
     rec_probs = recording_problems(obs)
     t_rel = math.nan
     if obs.t_inject_s is not None:

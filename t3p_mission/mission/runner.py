@@ -875,10 +875,16 @@ class Mission:
         finally:
             self._drain_link_events()
             tel = link.latest()
-            self.final_mode = tel.flight_mode.value if tel is not None else ""
+            seen = tel.flight_mode.value if tel is not None else ""
+            # with the link lost, the last telemetry is stale: the mode is not known
+            # (a flight that ended in LINK_LOST reported the OFFBOARD it last saw while
+            # the vehicle's failsafe held it; found by the fault campaign)
+            lost = link.link_state.name != "CONNECTED"
+            self.final_mode = "" if lost else seen
             if self.sm.state != S.DONE:
-                self.sm.go(self.clock.now(), S.DONE,
-                           f"{action}: vehicle in {self.final_mode or 'unknown mode'}")
+                where = (f"vehicle mode unknown (link lost; last seen {seen or '?'})" if lost
+                         else f"vehicle in {self.final_mode or 'unknown mode'}")
+                self.sm.go(self.clock.now(), S.DONE, f"{action}: {where}")
 
     async def _wait_link_restored(self) -> bool:
         deadline = self.clock.now() + self.config.timeouts.link_restore_s

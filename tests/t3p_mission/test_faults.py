@@ -259,7 +259,22 @@ BROKEN = [
      "never injected"),
     ("pilot_takeover", lambda o: replace(o, summary={**o.summary, "error": "link error"}),
      "ended on an error"),
+    # the summary must tell the truth about the vehicle's mode (found by the campaign: a
+    # flight that ended with the link lost reported the stale OFFBOARD)
+    ("link_loss_5s", lambda o: replace(o, summary={**o.summary, "final_flight_mode": "OFFBOARD"}),
+     "reported the vehicle in OFFBOARD; it was in LOITER / RTL"),
+    ("pilot_takeover", lambda o: replace(o, summary={**o.summary, "final_flight_mode": "HOLD"}),
+     "reported the vehicle in HOLD"),
 ]
+
+
+@pytest.mark.parametrize("kind,said", [("link_loss_5s", "RETURN_TO_LAUNCH"),
+                                       ("link_loss_5s", ""), ("pilot_takeover", "POSCTL"),
+                                       ("loop_stall", "HOLD"), ("gps_loss", "LAND")])
+def test_true_or_unknown_reported_mode_is_fine(kind: str, said: str) -> None:
+    o = good(kind)
+    o = classify(replace(o, summary={**o.summary, "final_flight_mode": said}))
+    assert o.ok, o.problems
 
 
 @pytest.mark.parametrize("kind,broken,want", BROKEN, ids=[f"{k}-{w}" for k, _, w in BROKEN])
@@ -367,3 +382,39 @@ def test_link_events_emitted_at_the_end_reach_the_recording(tmp_path: Path) -> N
     rec.close()
     kinds = [d["kind"] for _, d in read_recording(tmp_path / "r.mcap").channel("event")]
     assert kinds == ["link.offboard_started", "link.watchdog_hold", "link.mode_changed"], kinds
+
+
+async def test_a_flight_ending_with_the_link_lost_does_not_report_a_stale_mode() -> None:
+    """Found by the campaign (link_loss_30s): the mission said "vehicle in OFFBOARD" (its
+    last telemetry) while the vehicle's failsafe held it in LOITER. With the link lost at
+    the end, the mode is now reported unknown."""
+    from t3p_mission.clock import SimClock
+    from t3p_mission.config import config_from_dict
+    from t3p_mission.control import core_from_settings, core_settings
+    from t3p_mission.link.types import (FlightMode, Health, LinkState, OffboardState,
+                                        Telemetry)
+    from t3p_mission.mission.runner import Mission
+    from t3p_mission.mission.states import MissionState as S
+
+    tel = Telemetry(5.0, 0.0, 0.0, -20.0, 0.0, 0.0, 0.0, math.nan, math.nan, math.nan, 20.0,
+                    0.0, FlightMode.OFFBOARD, True, True, Health(), LinkState.LOST,
+                    OffboardState.LINK_LOST)
+
+    class LostLink:
+        link_state = LinkState.LOST
+        offboard_state = OffboardState.LINK_LOST
+        event_log: list = []
+
+        def latest(self):
+            return tel
+
+    cfg = config_from_dict({"timeouts": {"link_restore_s": 0.0}})
+    core = core_from_settings(core_settings(cfg.profile(), cfg.planner.name, dt_s=cfg.dt_s))
+    m = Mission(cfg, LostLink(), SimClock(), core, observer=None)
+    m.sm.go(1.0, S.PREFLIGHT, "connected")
+    m.sm.go(2.0, S.LINK_LOST, "link lost")
+    m.finish_action = "link_lost"
+    await m._safe_exit()
+    s = m.summary()
+    assert s["final_flight_mode"] == "", s["final_flight_mode"]
+    assert "unknown (link lost; last seen OFFBOARD)" in s["transitions"][-1]["reason"]
