@@ -31,6 +31,10 @@ log = logging.getLogger(__name__)
 #: A range beyond this (m) is not a measurement but a broken one: 100 km is far beyond
 #: any camera's reach (the projector stops at 2 km), and keeps l²·σ_θ² finite.
 MAX_RANGE_M = 1e5
+#: Variances beyond these are no information, and near the float limit they overflow the
+#: filter's sums: range σ above MAX_RANGE_M, bearing σ above a full turn (2π rad).
+MAX_RANGE_VAR_M2 = MAX_RANGE_M * MAX_RANGE_M
+MAX_BEARING_VAR_RAD2 = (2.0 * math.pi) ** 2
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,6 +96,11 @@ class TargetEstimator:
         if l > MAX_RANGE_M:
             self._drop(f"range {l:.3g} m beyond {MAX_RANGE_M:g} m")
             return False
+        if measurement.range_var_m2 > MAX_RANGE_VAR_M2 \
+                or measurement.bearing_var_rad2 > MAX_BEARING_VAR_RAD2:
+            self._drop(f"variances ({measurement.range_var_m2:.3g} m², "
+                       f"{measurement.bearing_var_rad2:.3g} rad²) beyond any information")
+            return False
         s, c = math.sin(th), math.cos(th)
         # eq. (3) inverted: P_t = P_u + (l sin θ, l cos θ)
         x = uav.east_m + l * s
@@ -137,6 +146,10 @@ class TargetEstimator:
         # position variance grows along the prediction: P_pp + 2 dt P_pv + dt² P_vv
         pos_var = 0.5 * (p[0][0] + p[1][1] + 2 * dt * (p[0][2] + p[1][3])
                          + dt * dt * (p[2][2] + p[3][3]))
+        if not all(math.isfinite(v) for v in (x, y, vx, vy, pos_var)):
+            log.warning("estimate at t = %.3f s is not finite: estimator reset", t_s)
+            self.reset()
+            return TargetEstimate.invalid(t_s)
         return TargetEstimate(t_s=t_s, east_m=x, north_m=y, vel_east_m_s=vx,
                               vel_north_m_s=vy, pos_var_m2=pos_var, valid=True,
                               stale=age > self.config.stale_after_s, age_s=max(0.0, age))

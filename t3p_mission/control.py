@@ -17,6 +17,13 @@ the measured heading (so a vehicle that cannot follow is not wound up). The hori
 velocity setpoint is v·(cos ψ_c, sin ψ_c) in NED (north, east); yaw points the camera at
 the target where the planner gives a bearing, else along ψ_c.
 
+Bad input never reaches the planner: a UAV state that is not finite, implausible
+(`uav_problem`) or from the future is dropped with a logged reason and the newest good
+one stands in; a non-finite step time is replaced by the telemetry's; a planner command
+that is not finite is replaced (0 rate, cruise speed) with a logged warning. As a last
+line of defence, a planner whose math raises (ArithmeticError, ValueError) holds the
+period, is logged with its traceback, and is made afresh (`planner_factory`).
+
 No clock is read here: time comes in with the inputs.
 """
 
@@ -26,6 +33,7 @@ import logging
 import math
 from bisect import bisect_left
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from planner.api import Command, Measurement, Planner, PlannerStatus, TargetEstimate
@@ -53,6 +61,10 @@ def uav_problem(uav: UavState) -> str:
         return f"UAV speed {uav.speed_m_s:g} m/s outside [0, {MAX_UAV_SPEED_M_S:g}]"
     return ""
 
+
+#: A UAV state may be this much newer than the control step (s): the same slack the
+#: history lookup allows (`uav_at`); more is a broken clock, not latency.
+_FUTURE_SLACK_S = 0.5
 
 #: Telemetry history kept for matching measurements to the UAV pose (s): a camera
 #: pipeline later than this is broken, not slow.
@@ -82,15 +94,20 @@ class ControlCore:
     dt_s: the control period (s), 0.05 at the default 20 Hz.
     heading_leash_rad: how far the commanded heading may run ahead of the measured one
     (0.5 rad, 29°: more than u_max of either profile covers in one lag time of 1-2 s).
+    planner_factory: makes a fresh planner like `planner` (used when its math fails);
+    `core_from_settings` sets it.
     """
 
     def __init__(self, profile: VehicleProfile, planner: Planner, *, dt_s: float = 0.05,
                  estimator: EstimatorConfig | None = None,
-                 heading_leash_rad: float = 0.5) -> None:
+                 heading_leash_rad: float = 0.5,
+                 planner_factory: Callable[[], Planner] | None = None) -> None:
         if not (math.isfinite(dt_s) and dt_s > 0):
             raise ValueError("dt_s must be finite and > 0")
         self.profile = profile
         self.planner = planner
+        #: makes a fresh planner like `planner` when its math fails (see `step`)
+        self.planner_factory = planner_factory
         self.dt_s = dt_s
         self.heading_leash_rad = heading_leash_rad
         self.estimator = TargetEstimator(estimator)
@@ -145,11 +162,17 @@ class ControlCore:
             log.warning("control step at non-finite time %r: using the telemetry's time", t_s)
             t_s = self._hist_t[-1] if self._hist_t else 0.0
         why = uav_problem(uav)
+        if not why and uav.t_s > t_s + _FUTURE_SLACK_S:
+            why = f"UAV state from the future (t_s {uav.t_s:g} s, step at {t_s:g} s)"
         if why:
             if not self._hist:
                 log.warning("control step without a usable UAV state (%s): holding", why)
                 return self._hold(t_s)
             log.warning("control step: UAV state dropped (%s); the last good one is used", why)
+            uav = self._hist[-1]
+        elif self._hist_t and uav.t_s < self._hist_t[-1]:
+            log.debug("control step: UAV state older than the newest (%.3f < %.3f s): the "
+                      "newest is used", uav.t_s, self._hist_t[-1])
             uav = self._hist[-1]
         self.observe_vehicle(uav)
         used = False
@@ -158,8 +181,17 @@ class ControlCore:
             if pose is not None:
                 used = self.estimator.update(measurement, pose)
         estimate = self.estimator.estimate(t_s)
-        cmd = self.planner.step(uav, estimate, measurement)
-        status = self.planner.status
+        try:
+            cmd = self.planner.step(uav, estimate, measurement)
+            status = self.planner.status
+        except (ArithmeticError, ValueError) as exc:
+            # the last line of defence: a planner's math failing on an input nobody
+            # foresaw must not end the flight; the period holds and the planner restarts
+            log.error("planner %s failed at t = %.3f s (%s: %s): holding this period and "
+                      "starting the planner afresh", getattr(self.planner, "name", "?"), t_s,
+                      type(exc).__name__, exc, exc_info=True)
+            self._restart_planner()
+            return self._hold(t_s, used)
         p = self.profile
         if not math.isfinite(cmd.heading_rate_rad_s):
             log.warning("planner %s returned heading rate %r: 0 used",
@@ -188,7 +220,17 @@ class ControlCore:
             yaw_deg=heading_rad_to_yaw_deg(yaw_rad), estimate=estimate, status=status,
             measurement_used=used)
 
-    def _hold(self, t_s: float) -> ControlOutput:
+    def _restart_planner(self) -> None:
+        """A fresh planner from `planner_factory` (cores made by `core_from_settings`
+        have one); without a factory the planner is kept."""
+        if self.planner_factory is None:
+            return
+        try:
+            self.planner = self.planner_factory()
+        except Exception as exc:  # noqa: BLE001 - keep the old planner rather than none
+            log.error("could not restart planner %s: %s", getattr(self.planner, "name", "?"), exc)
+
+    def _hold(self, t_s: float, used: bool = False) -> ControlOutput:
         """A period without a usable UAV state: the last commanded heading (north before
         any), cruise speed, no planning and no estimator update."""
         p = self.profile
@@ -198,7 +240,13 @@ class ControlCore:
             t_s=t_s, command=Command(t_s, 0.0, v), heading_cmd_rad=hc, speed_m_s=v,
             vel_north_m_s=v * math.cos(hc), vel_east_m_s=v * math.sin(hc),
             yaw_deg=heading_rad_to_yaw_deg(hc), estimate=self.estimator.estimate(t_s),
-            status=self.planner.status, measurement_used=False)
+            status=self._status_or_acquire(), measurement_used=used)
+
+    def _status_or_acquire(self) -> PlannerStatus:
+        try:
+            return self.planner.status
+        except Exception:  # noqa: BLE001 - a broken planner still gets a status
+            return PlannerStatus("acquire", 0, 0)
 
 
 # --- the control core's configuration as plain data (recorded, and used by replay) ------
@@ -224,9 +272,11 @@ def core_from_settings(settings: dict) -> ControlCore:
     try:
         profile = VehicleProfile(**settings["profile"])
         estimator = EstimatorConfig(**settings["estimator"])
-        planner = make_planner(settings["planner"], profile, **settings.get("planner_params", {}))
+        name, params = settings["planner"], dict(settings.get("planner_params", {}))
+        planner = make_planner(name, profile, **params)
         return ControlCore(profile, planner, dt_s=float(settings["dt_s"]), estimator=estimator,
-                           heading_leash_rad=float(settings["heading_leash_rad"]))
+                           heading_leash_rad=float(settings["heading_leash_rad"]),
+                           planner_factory=lambda: make_planner(name, profile, **params))
     except KeyError as exc:
         raise BadInputError(f"control settings: missing key {exc.args[0]!r}") from None
     except (TypeError, ValueError, AttributeError, OverflowError) as exc:

@@ -125,7 +125,9 @@ def test_link_handlers_never_publish_nonfinite(msgs, caplog) -> None:
     handler = {"pvn": link._on_pvn, "pos": link._on_position, "heading": link._on_heading,
                "mode": link._on_mode}
     had = {"pvn": False, "pos": False, "heading": False}
+    seen = dict(had)            # what had been good when the latest snapshot was made
     for kind, m in msgs:
+        prev = link.latest()
         before = sum(link.telemetry_dropped.values())
         _, err = call_contract(lambda: handler[kind](m))
         assert err is None
@@ -141,13 +143,15 @@ def test_link_handlers_never_publish_nonfinite(msgs, caplog) -> None:
         tel = link.latest()
         if tel is None:
             continue
-        if had["pvn"]:
+        if tel is not prev:
+            seen = dict(had)
+        if seen["pvn"]:
             assert finite(tel.north_m, tel.east_m, tel.down_m, tel.vel_north_m_s,
                           tel.vel_east_m_s, tel.vel_down_m_s), tel
-        if had["pos"]:
+        if seen["pos"]:
             assert finite(tel.latitude_deg, tel.longitude_deg, tel.absolute_altitude_m,
                           tel.relative_altitude_m), tel
-        if had["heading"]:
+        if seen["heading"]:
             assert math.isfinite(tel.heading_deg) and 0 <= tel.heading_deg < 360
         assert isinstance(tel.flight_mode, FlightMode)
 

@@ -30,7 +30,7 @@ def test_estimator_huge_variance_is_dropped_with_its_reason(caplog) -> None:
     est = TargetEstimator()
     caplog.set_level(logging.DEBUG, logger="planner.estimator")
     assert est.update(Measurement(0.0, 100.0, 0.5, 1e308, 1e308), UavState(0.0, 0, 0, 0, 5)) is False
-    assert "covariance not finite" in caplog.text
+    assert "beyond any information" in caplog.text
 
 
 @pytest.mark.parametrize("image", [None, np.zeros((4, 4), np.uint8), np.zeros((4, 4, 3)),
@@ -237,3 +237,88 @@ def test_codec_refuses_non_strict_json(raw) -> None:
     from t3p_mission.recording.codec import decode
     with pytest.raises(ValueError):
         decode(raw)
+
+
+# --- the simulated vehicle (t3p_mission/simvehicle/vehicle.py: not this suite's to fix) --
+
+def _sim_vehicle():
+    from pymavlink.dialects.v20 import common as M
+
+    from t3p_mission.clock import SimClock
+    from t3p_mission.simvehicle import SimVehicle, VehicleConfig
+    v = SimVehicle(VehicleConfig(port=14540, takeoff_alt_m=5.0), clock=SimClock())
+    acks = []
+    rx = M.MAVLink(None)
+    rx.robust_parsing = True
+    v.tap = lambda buf: acks.extend(m for m in (rx.parse_buffer(buf) or [])
+                                    if m.get_type() == "COMMAND_ACK")
+    return v, acks, M, M.MAVLink(None, srcSystem=245, srcComponent=190)
+
+
+@pytest.mark.xfail(strict=True, reason="simvehicle/vehicle.py _command_result: int(p[0]) of a "
+                   "NaN/inf parameter raises; the command gets no ack (found by the fuzz profile)")
+@pytest.mark.parametrize("cmd", [176, 511, 512])     # DO_SET_MODE, SET_MESSAGE_INTERVAL, REQUEST_MESSAGE
+@pytest.mark.parametrize("value", [math.nan, math.inf])
+def test_sim_vehicle_acks_a_command_with_nonfinite_parameters(cmd, value, caplog) -> None:
+    v, acks, M, mav = _sim_vehicle()
+    caplog.set_level(logging.ERROR, logger="t3p_mission.simvehicle")
+    v.feed(mav.command_long_encode(1, 1, cmd, 0, *[value] * 7).pack(mav))
+    assert "error handling" not in caplog.text
+    assert [a for a in acks if a.command == cmd]
+
+
+@pytest.mark.xfail(strict=True, reason="simvehicle/vehicle.py _on_setpoint: wrap_pi(msg.yaw) runs "
+                   "before the finite check; math.fmod(inf) raises (found by the fuzz profile)")
+def test_sim_vehicle_drops_a_setpoint_with_an_infinite_yaw(caplog) -> None:
+    v, _, M, mav = _sim_vehicle()
+    caplog.set_level(logging.ERROR, logger="t3p_mission.simvehicle")
+    v.feed(mav.set_position_target_local_ned_encode(
+        0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b0000_1001_1100_0111, 0, 0, 0, 1.0, 0, 0, 0, 0, 0,
+        math.inf, 0).pack(mav))
+    assert "error handling" not in caplog.text
+
+
+# --- estimator and control core, found by the fuzz profile -----------------------------
+
+def test_estimator_with_a_variance_near_the_float_limit_is_dropped() -> None:
+    """A range variance of 1.7e308 initialised the filter; its position variance then
+    overflowed to inf in a valid estimate."""
+    est = TargetEstimator()
+    assert est.update(Measurement(0.0, 10.0, 0.0, 1.7e308, 0.0), UavState(0.0, 0, 0, 0, 5)) is False
+    assert not est.estimate(1.0).valid
+
+
+def test_control_core_uav_state_from_the_future_is_dropped(caplog) -> None:
+    """A UAV state stamped 1e308 s made ctppa integrate over 1e308 s: wrap_pi(inf) raised
+    ValueError out of ControlCore.step."""
+    from planner.models import PROFILES
+    from t3p_mission.control import ControlCore, core_from_settings, core_settings
+    prof = PROFILES["fixedwing"]
+    core = core_from_settings(core_settings(prof, "ctppa"))
+    caplog.set_level(logging.WARNING, logger="t3p_mission.control")
+    m = Measurement(0.0, 100.0, 0.5, 1.0, 1e-4)
+    for k in range(5):
+        core.step(0.05 * k, UavState(0.05 * k, 0.0, 0.05 * k * 12, 0.0, 12.0), m)
+    out = core.step(0.25, UavState(1e308, 1e-300, 0.0, 0.0, 1.0), m)
+    assert math.isfinite(out.vel_north_m_s) and "from the future" in caplog.text
+    assert isinstance(core, ControlCore)
+
+
+def test_control_core_survives_a_planner_that_raises(caplog) -> None:
+    """The last line of defence: a planner's ValueError holds the period, is logged, and
+    the planner is made afresh from the settings."""
+    from planner.models import PROFILES
+    from t3p_mission.control import core_from_settings, core_settings
+    prof = PROFILES["multicopter"]
+    core = core_from_settings(core_settings(prof, "acs-vf"))
+    broken = core.planner
+
+    def boom(*a, **k):
+        raise ValueError("math domain error")
+    broken.step = boom  # type: ignore[method-assign]
+    caplog.set_level(logging.ERROR, logger="t3p_mission.control")
+    out = core.step(0.0, UavState(0.0, 0.0, 0.0, 0.0, 5.0), Measurement.missing(0.0, "x"))
+    assert math.isfinite(out.vel_north_m_s) and "planner acs-vf failed" in caplog.text
+    assert core.planner is not broken
+    out = core.step(0.05, UavState(0.05, 0.0, 0.25, 0.0, 5.0), Measurement.missing(0.05, "x"))
+    assert math.isfinite(out.command.heading_rate_rad_s)
