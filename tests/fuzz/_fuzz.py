@@ -103,7 +103,8 @@ def check_clear_error(exc: BaseException, *, names: tuple[str, ...] = ()) -> Non
         assert any(n in msg for n in names), f"message {msg!r} names none of {names}"
 
 
-def call_contract(fn: Callable[[], Any], *, names: tuple[str, ...] = ()) -> tuple[Any, T3pError | None]:
+def call_contract(fn: Callable[[], Any], *,
+                  names: tuple[str, ...] = ()) -> tuple[Any, T3pError | None]:
     """Call fn; return (result, None), or (None, the project error it raised). Any other
     exception fails the test with the input shown by hypothesis."""
     try:

@@ -45,9 +45,11 @@ KEYS = sorted(SCHEMA)
 
 toml_scalars = st.one_of(floats_any(), st.integers(-2**63, 2**63 - 1), st.integers(-10**30, 10**30),
                          st.booleans(), st.text(max_size=8), st.none())
-toml_values = st.recursive(toml_scalars, lambda c: st.one_of(st.lists(c, max_size=4),
-                                                             st.dictionaries(st.text(max_size=5), c, max_size=3)),
-                           max_leaves=6)
+toml_values = st.recursive(
+    toml_scalars,
+    lambda c: st.one_of(st.lists(c, max_size=4),
+                        st.dictionaries(st.text(max_size=5), c, max_size=3)),
+    max_leaves=6)
 
 
 @st.composite

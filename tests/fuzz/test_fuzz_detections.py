@@ -85,7 +85,8 @@ def check_measurement(m: Measurement, max_range_m: float) -> None:
 
 @fuzz(150)
 @given(det=detections(), pose=poses(), distorted=st.booleans(),
-       depth=st.one_of(st.none(), st.sampled_from([0.0, math.nan, math.inf, -1.0, 1.0, 5.0, 1e300])))
+       depth=st.one_of(st.none(),
+                       st.sampled_from([0.0, math.nan, math.inf, -1.0, 1.0, 5.0, 1e300])))
 def test_detection_through_projection(det: Detection, pose: VehiclePose, distorted: bool,
                                       depth: float | None) -> None:
     count(B)

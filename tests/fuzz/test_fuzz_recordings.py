@@ -147,7 +147,8 @@ def _recorder_with(p: Path, payloads: list[tuple[str, bytes]], settings: dict | 
 json_values = st.recursive(
     st.one_of(floats_any().map(lambda f: f if math.isfinite(f) else repr(f)), st.integers(),
               st.booleans(), st.none(), st.text(max_size=6)),
-    lambda c: st.one_of(st.lists(c, max_size=3), st.dictionaries(st.text(max_size=8), c, max_size=4)),
+    lambda c: st.one_of(st.lists(c, max_size=3),
+                        st.dictionaries(st.text(max_size=8), c, max_size=4)),
     max_leaves=8)
 payloads = st.one_of(
     st.binary(max_size=50),
@@ -251,7 +252,8 @@ def test_commands_exit_2_on_bad_files(command: str, small_rec, tmp_path: Path, c
         err = capsys.readouterr().err
         lines = [ln for ln in err.splitlines() if ln.strip()]
         assert rc == 2, (command, name, rc, err)
-        assert len(lines) == 1 and lines[0].startswith("error: ") and str(p) in lines[0], (name, err)
+        assert len(lines) == 1 and lines[0].startswith("error: "), (name, err)
+        assert str(p) in lines[0], (name, err)
 
 
 def test_report_on_a_truncated_recording_works(small_rec, tmp_path: Path, capsys) -> None:

@@ -29,7 +29,8 @@ def test_estimator_huge_range_is_dropped_not_overflow(caplog) -> None:
 def test_estimator_huge_variance_is_dropped_with_its_reason(caplog) -> None:
     est = TargetEstimator()
     caplog.set_level(logging.DEBUG, logger="planner.estimator")
-    assert est.update(Measurement(0.0, 100.0, 0.5, 1e308, 1e308), UavState(0.0, 0, 0, 0, 5)) is False
+    m = Measurement(0.0, 100.0, 0.5, 1e308, 1e308)
+    assert est.update(m, UavState(0.0, 0, 0, 0, 5)) is False
     assert "beyond any information" in caplog.text
 
 
@@ -202,7 +203,8 @@ def test_truth_message_with_a_string_position_is_a_recording_error(tmp_path) -> 
         read_recording(p)
 
 
-@pytest.mark.parametrize("settings", [[1, 2], 7, {"profile": None}, {"profile": {}, "estimator": []}])
+@pytest.mark.parametrize("settings", [[1, 2], 7, {"profile": None},
+                                      {"profile": {}, "estimator": []}])
 def test_garbage_control_settings_is_a_bad_input_error(settings) -> None:
     """core_from_settings let AttributeError ('list' object has no attribute 'get') out."""
     from t3p_mission.control import core_from_settings
@@ -257,7 +259,8 @@ def _sim_vehicle():
 
 @pytest.mark.xfail(strict=True, reason="simvehicle/vehicle.py _command_result: int(p[0]) of a "
                    "NaN/inf parameter raises; the command gets no ack (found by the fuzz profile)")
-@pytest.mark.parametrize("cmd", [176, 511, 512])     # DO_SET_MODE, SET_MESSAGE_INTERVAL, REQUEST_MESSAGE
+# DO_SET_MODE, SET_MESSAGE_INTERVAL, REQUEST_MESSAGE
+@pytest.mark.parametrize("cmd", [176, 511, 512])
 @pytest.mark.parametrize("value", [math.nan, math.inf])
 def test_sim_vehicle_acks_a_command_with_nonfinite_parameters(cmd, value, caplog) -> None:
     v, acks, M, mav = _sim_vehicle()
