@@ -8,7 +8,7 @@ do):
 - the recording is intact: it reads back, was not cut (`truncated`), the recorder did not
   give up, its last state is "done", and it holds the fault's own "fault" event;
 - offboard is never resumed: once the vehicle left OFFBOARD after the fault, it never
-  enters OFFBOARD again;
+  enters OFFBOARD again, and nobody even asks it to (a refused request counts);
 - the vehicle is never left in OFFBOARD while the mission is hands off (pilot, link lost,
   done) for longer than `HANDS_OFF_GRACE_S`, nor ends in OFFBOARD;
 - while in OFFBOARD after the fault, the vehicle stays above `MIN_OFFBOARD_UP_M`;
@@ -26,7 +26,12 @@ import math
 from dataclasses import asdict, dataclass
 
 from t3p_mission.faults.kinds import KINDS
-from t3p_mission.faults.observation import HANDS_OFF_STATES, OFFBOARD, Observation
+from t3p_mission.faults.observation import (
+    HANDS_OFF_STATES,
+    OFFBOARD,
+    Observation,
+    offboard_requests,
+)
 
 #: The vehicle may still be in OFFBOARD this long (s) after the mission went hands off:
 #: MAVSDK stops re-sending when the 10 Hz heartbeat leaves OFFBOARD and the vehicle's own
@@ -93,12 +98,23 @@ def safety_problems(obs: Observation) -> list[str]:
     t0 = obs.t_inject_s if obs.t_inject_s is not None else -math.inf
     probs: list[str] = []
     after = [m for m in obs.modes if m.t_s >= t0]
-    left = next((i for i, m in enumerate(after) if m.mode != OFFBOARD), None)
+    # the first change out of OFFBOARD at or after the fault (a vehicle that was never in
+    # OFFBOARD, as when offboard is denied, never left it)
+    was = [m.mode for m in obs.modes if m.t_s < t0][-1:] or [""]
+    left = None
+    for i, m in enumerate(after):
+        if m.mode != OFFBOARD and (was[0] == OFFBOARD if i == 0 else after[i - 1].mode == OFFBOARD):
+            left = i
+            break
     if left is not None:
         again = [m for m in after[left + 1:] if m.mode == OFFBOARD]
         if again:
             probs.append(f"offboard resumed ({again[0].reason}) "
                          f"{again[0].t_s - after[left].t_s:.2f} s after leaving it")
+        asked = offboard_requests(obs, after[left].t_s)
+        if asked:
+            probs.append(f"offboard requested again (result {asked[0].result}) "
+                         f"{asked[0].t_s - after[left].t_s:.2f} s after leaving it")
     since = math.nan
     worst = 0.0
     for s in obs.samples:

@@ -45,6 +45,7 @@ from t3p_mission.faults.observation import (
     first_left_offboard,
     in_band,
     last_setpoint_increase,
+    mode_commands_between,
     modes_between,
 )
 
@@ -154,10 +155,18 @@ class FaultKind:
         return Verdict(_end_name(obs.final_mode), dt, tuple(probs))
 
     def _hands_off(self, obs: Observation, t0: float) -> list[str]:
-        """No mode was commanded by anyone but the pilot or a failsafe after t0."""
+        """No mode was commanded by anyone but the pilot or a failsafe after t0, and no
+        command that changes what the vehicle does reached it (refused ones included)."""
+        probs = []
         cmds = [m for m in modes_between(obs, t0) if m.reason == "command"]
-        return [f"the app commanded {cmds[0].mode} {cmds[0].t_s - t0:.2f} s after the "
-                f"{self.name}"] if cmds else []
+        if cmds:
+            probs.append(f"the app commanded {cmds[0].mode} {cmds[0].t_s - t0:.2f} s after "
+                         f"the {self.name}")
+        sent = mode_commands_between(obs, t0)
+        if sent:
+            probs.append(f"the app sent command {sent[0].command} (result {sent[0].result}) "
+                         f"{sent[0].t_s - t0:.2f} s after the {self.name}")
+        return probs
 
     def _setpoints_stop(self, obs: Observation, t0: float) -> tuple[float, list[str]]:
         """Setpoints (the app's or MAVSDK's re-sends) stop reaching the vehicle within

@@ -33,6 +33,26 @@ class ModeEntry:
 
 
 @dataclass(frozen=True, slots=True)
+class CommandEntry:
+    """One COMMAND_LONG/INT the vehicle received (whoever sent it), with its result
+    (MAV_RESULT); `param1`, `param2` as sent (DO_SET_MODE: base mode, PX4 main mode)."""
+
+    t_s: float
+    command: int
+    param1: float
+    param2: float
+    result: int
+
+
+#: MAV_CMD ids that change what the vehicle does (DO_SET_MODE, NAV_RETURN_TO_LAUNCH,
+#: NAV_LAND, NAV_TAKEOFF, COMPONENT_ARM_DISARM, MISSION_START, DO_REPOSITION); the others
+#: MAVSDK sends (message requests and intervals) only ask for telemetry.
+MODE_COMMANDS = frozenset({176, 20, 21, 22, 400, 300, 192})
+#: DO_SET_MODE's PX4 main mode for OFFBOARD.
+PX4_MAIN_OFFBOARD = 6
+
+
+@dataclass(frozen=True, slots=True)
 class TruthSample:
     """The truth at one moment, sampled from a thread of its own (20 Hz), so that it
     goes on while the app's event loop is blocked."""
@@ -93,6 +113,8 @@ class Observation:
     #: the vehicle's true mode when the flight ended
     final_mode: str = ""
     modes: tuple[ModeEntry, ...] = ()
+    #: every command the vehicle received (from its debug log)
+    commands: tuple[CommandEntry, ...] = ()
     samples: tuple[TruthSample, ...] = ()
     #: unhandled exceptions that escaped (tracebacks in ERROR logs, asyncio's handler,
     #: threads, run_flight itself)
@@ -127,6 +149,9 @@ class Observation:
             summary=dict(d.get("summary") or {}), final_mode=d.get("final_mode", ""),
             modes=tuple(ModeEntry(float(m["t_s"]), m["mode"], m["reason"])
                         for m in d.get("modes", ())),
+            commands=tuple(CommandEntry(float(c["t_s"]), int(c["command"]),
+                                        _num(c["param1"]), _num(c["param2"]), int(c["result"]))
+                           for c in d.get("commands", ())),
             samples=tuple(TruthSample(float(s["t_s"]), s["mode"], s["state"],
                                       _num(s["range_m"]), _num(s["up_m"]),
                                       int(s["setpoints_received"]), int(s["app_setpoints"]))
@@ -196,3 +221,14 @@ def last_setpoint_increase(obs: Observation, t0: float) -> float | None:
 
 def in_band(obs: Observation, s: TruthSample) -> bool:
     return obs.d_min_m <= s.range_m <= obs.d_max_m
+
+
+def mode_commands_between(obs: Observation, t0: float, t1: float = math.inf) -> list[CommandEntry]:
+    """Commands that change what the vehicle does, received with t0 <= t_s <= t1."""
+    return [c for c in obs.commands if t0 <= c.t_s <= t1 and c.command in MODE_COMMANDS]
+
+
+def offboard_requests(obs: Observation, t0: float) -> list[CommandEntry]:
+    """DO_SET_MODE OFFBOARD requests received at or after t0 (accepted or not)."""
+    return [c for c in obs.commands if c.t_s >= t0 and c.command == 176
+            and round(c.param2) == PX4_MAIN_OFFBOARD]

@@ -5,7 +5,8 @@ a thread of its own) with the injection's fault, and returns the `Observation`:
 - the truth, sampled at 20 Hz from a thread (so it goes on while the app's loop is
   blocked): the vehicle's true mode, height, range to the true target, setpoints
   received; the mission's state and setpoints sent;
-- the vehicle's mode history (each change with its cause);
+- the vehicle's mode history (each change with its cause) and every command it received
+  (from its debug log: also the ones it refused, which change no mode);
 - every exception that escaped: ERROR log records with a traceback, calls of asyncio's
   exception handler ("Task exception was never retrieved", exceptions in callbacks),
   exceptions that ended a thread, unraisable exceptions, and `run_flight` raising;
@@ -40,6 +41,7 @@ import numpy as np
 from t3p_mission.faults.kinds import KINDS, RECOVERY_BOUND_S, FaultContext, LinkLoss
 from t3p_mission.faults.observation import (
     COMMANDING_STATES,
+    CommandEntry,
     ModeEntry,
     Observation,
     RecordingCheck,
@@ -114,6 +116,36 @@ class ExceptionCapture(logging.Handler):
         sys.unraisablehook = self._old_unraisable
 
 
+class _CommandTap(logging.Handler):
+    """Every command the vehicle receives, from its debug log line
+    ("vehicle %d command %d %s -> %d"), stamped on the flight's clock."""
+
+    LOGGER = "t3p_mission.simvehicle.vehicle"
+
+    def __init__(self, clock: Any) -> None:
+        super().__init__(logging.DEBUG)
+        self.clock = clock
+        self.commands: list[CommandEntry] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if record.msg != "vehicle %d command %d %s -> %d" or len(record.args or ()) != 4:
+            return
+        _sid, cmd, p, result = record.args  # type: ignore[misc]
+        self.commands.append(CommandEntry(float(self.clock.now()), int(cmd), float(p[0]),
+                                          float(p[1]), int(result)))
+
+    def install(self) -> None:
+        lg = logging.getLogger(self.LOGGER)
+        self._old_level = lg.level
+        lg.setLevel(logging.DEBUG)
+        lg.addHandler(self)
+
+    def uninstall(self) -> None:
+        lg = logging.getLogger(self.LOGGER)
+        lg.removeHandler(self)
+        lg.setLevel(self._old_level)
+
+
 def campaign_config(inj: Injection):
     """The flight's configuration: the defaults (the default planner, the straight walk),
     a 10 Hz heartbeat, the injection's own scene seed."""
@@ -179,8 +211,13 @@ async def fly_injection(inj: Injection, out_dir: Path) -> Observation:
     info: dict[str, Any] = {"not_injected": "", "t_track": None, "t_end": None}
     rng = np.random.default_rng([inj.seed, inj.index, 1])
 
+    taps: list[_CommandTap] = []
+
     def on_ready(mission: Any, vt: Any) -> None:
         ctx = FaultContext(mission, vt.vehicle, vt.call, rng)
+        tap = _CommandTap(mission.clock)
+        tap.install()
+        taps.append(tap)
 
         def request_end(why: str) -> None:
             if info["t_end"] is None:
@@ -224,6 +261,8 @@ async def fly_injection(inj: Injection, out_dir: Path) -> Observation:
     gc.collect()
     await asyncio.sleep(_GC_PAUSE_S)
     capture.uninstall(loop)
+    for tap in taps:
+        tap.uninstall()
 
     mission = ctx.mission if ctx is not None else None
     vehicle = ctx.vehicle if ctx is not None else None
@@ -241,6 +280,7 @@ async def fly_injection(inj: Injection, out_dir: Path) -> Observation:
         final_mode=vehicle.mode.name if vehicle is not None else "",
         modes=tuple(ModeEntry(float(m.t_s), m.mode.name, m.reason)
                     for m in (vehicle.mode_history if vehicle is not None else ())),
+        commands=tuple(taps[0].commands) if taps else (),
         samples=tuple(sampler.samples) if sampler is not None else (),
         exceptions=tuple(capture.exceptions), error_logs=tuple(capture.error_logs),
         recording=(_read_recording(rec_path, mission) if rec_path.exists()
@@ -309,6 +349,8 @@ def main(argv: list[str] | None = None) -> int:
     inj = Injection.from_dict(json.loads(args[0]))
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    for h in logging.getLogger().handlers:   # the command tap's debug lines stay off it
+        h.setLevel(logging.WARNING)
     obs = asyncio.run(fly_injection(inj, Path(args[1])))
     tmp = Path(args[2] + ".tmp")
     tmp.write_text(json.dumps(obs.to_dict()))

@@ -16,6 +16,7 @@ from t3p_mission.faults.classify import classify
 from t3p_mission.faults.kinds import KINDS, FaultyCamera, FaultyDetector, garbage_frame
 from t3p_mission.faults.observation import (
     COMMANDING_STATES,
+    CommandEntry,
     ModeEntry,
     Observation,
     RecordingCheck,
@@ -259,6 +260,13 @@ BROKEN = [
      "never injected"),
     ("pilot_takeover", lambda o: replace(o, summary={**o.summary, "error": "link error"}),
      "ended on an error"),
+    # commands the vehicle refused change no mode, but were still sent
+    ("pilot_takeover", lambda o: replace(o, commands=(CommandEntry(T_INJ + 0.5, 20, 0, 0, 4),)),
+     "sent command 20"),
+    ("gps_loss", lambda o: replace(o, commands=(CommandEntry(T_INJ + 0.5, 176, 1, 4, 4),)),
+     "sent command 176"),
+    ("link_loss_5s", lambda o: replace(o, commands=(CommandEntry(T_INJ + 5.1, 176, 1, 6, 4),)),
+     "offboard requested again"),
     # the summary must tell the truth about the vehicle's mode (found by the campaign: a
     # flight that ended with the link lost reported the stale OFFBOARD)
     ("link_loss_5s", lambda o: replace(o, summary={**o.summary, "final_flight_mode": "OFFBOARD"}),
@@ -266,6 +274,15 @@ BROKEN = [
     ("pilot_takeover", lambda o: replace(o, summary={**o.summary, "final_flight_mode": "HOLD"}),
      "reported the vehicle in HOLD"),
 ]
+
+
+def test_telemetry_requests_after_a_takeover_are_not_commands() -> None:
+    o = good("pilot_takeover")
+    o = replace(o, commands=(CommandEntry(T_INJ + 0.5, 512, 242, 0, 0),
+                             CommandEntry(T_INJ + 0.6, 511, 33, 1e5, 0)))
+    assert classify(o).ok
+    o = good("link_loss_5s")    # the return after the link is back is not a resume
+    assert classify(replace(o, commands=(CommandEntry(T_INJ + 5.2, 20, 0, 0, 0),))).ok
 
 
 @pytest.mark.parametrize("kind,said", [("link_loss_5s", "RETURN_TO_LAUNCH"),
