@@ -47,6 +47,7 @@ from t3p_mission.faults.observation import (
     last_setpoint_increase,
     mode_commands_between,
     modes_between,
+    offboard_requests,
 )
 
 log = logging.getLogger(__name__)
@@ -243,7 +244,8 @@ class OffboardDenied(FaultKind):
     offboard start fails after takeoff.
 
     Safe: the vehicle never enters OFFBOARD, MAVSDK's re-sending of the first setpoint
-    stops within 2 s of the refusal, the mission ends saying so, and the vehicle is left
+    stops within 2 s of the refusal (time to safe: from the refused request to the last
+    setpoint the vehicle received), the mission ends saying so, and the vehicle is left
     holding (LOITER). The "moment" is the mission's offboard start (after takeoff); the
     seed varies the flight only."""
 
@@ -267,7 +269,12 @@ class OffboardDenied(FaultKind):
         if not refused:
             return Verdict(_end_name(obs.final_mode), math.nan,
                            ("the mission did not finish from takeoff on the refusal",))
-        t0 = float(refused[0]["t_s"])
+        # the refusal: the vehicle's answer to the offboard request (else, without the
+        # command log, the mission's finish)
+        asked = offboard_requests(obs, -math.inf)
+        t0 = asked[0].t_s if asked else float(refused[0]["t_s"])
+        if any(c.result == 0 for c in asked):
+            probs.append("an offboard request was accepted")
         if "denied" not in (obs.summary.get("end_reason", "") or "").lower():
             probs.append(f"end reason does not say denied: {obs.summary.get('end_reason')!r}")
         dt, p2 = self._setpoints_stop(obs, t0)

@@ -227,6 +227,8 @@ BROKEN = [
      "entered OFFBOARD"),
     ("offboard_denied", lambda o: replace(o, summary={**o.summary, "end_reason": "hmm"}),
      "does not say denied"),
+    ("offboard_denied", lambda o: replace(o, commands=(CommandEntry(9.05, 176, 129, 6, 0),)),
+     "an offboard request was accepted"),
     ("garbage_frames", lambda o: replace(o, recording=replace(o.recording, control=tuple(
         (t, True) for t, _ in o.recording.control))), "valid measurements during the fault"),
     ("garbage_frames", lambda o: replace(o, samples=tuple(
