@@ -155,7 +155,8 @@ class ConstantVelocityKF2D:
         i00, i01, i10, i11 = s11 / det, -s01 / det, -s10 / det, s00 / det
         # d² = yᵀ S⁻¹ y
         d2 = y0 * (i00 * y0 + i01 * y1) + y1 * (i10 * y0 + i11 * y1)
-        if d2 > self.gate:
+        # `not d2 <= gate`, not `d2 > gate`: a NaN distance (an overflow) is a rejection
+        if not d2 <= self.gate:
             self._rejections += 1
             if self._rejections >= self.max_rejections:
                 self.initialise(x, y, max(r_xx, r_yy))

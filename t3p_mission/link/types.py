@@ -44,6 +44,7 @@ class VelocitySetpoint:
     def from_hpcs(cls, vel_east_m_s: float, vel_north_m_s: float, heading_rad: float,
                   vel_up_m_s: float = 0.0) -> VelocitySetpoint:
         """From the planner's HPCS velocity (east, north, up) and heading (rad)."""
+        _finite("VelocitySetpoint", vel_east_m_s, vel_north_m_s, heading_rad, vel_up_m_s)
         n, e, d = hpcs_to_ned(vel_east_m_s, vel_north_m_s, vel_up_m_s)
         return cls(n, e, d, heading_rad_to_yaw_deg(heading_rad))
 
@@ -52,6 +53,7 @@ class VelocitySetpoint:
                       vel_up_m_s: float = 0.0) -> VelocitySetpoint:
         """Fly `heading_rad` (HPCS, from north clockwise) at `speed_m_s`, nose along it:
         the fixed wing's heading command."""
+        _finite("VelocitySetpoint", heading_rad, speed_m_s, vel_up_m_s)
         return cls.from_hpcs(speed_m_s * math.sin(heading_rad),
                              speed_m_s * math.cos(heading_rad), heading_rad, vel_up_m_s)
 
@@ -72,6 +74,7 @@ class BodyRateSetpoint:
 
     @classmethod
     def from_turn_rate(cls, speed_m_s: float, turn_rate_rad_s: float) -> BodyRateSetpoint:
+        _finite("BodyRateSetpoint", speed_m_s, turn_rate_rad_s)
         return cls(speed_m_s, 0.0, 0.0, math.degrees(turn_rate_rad_s))
 
 

@@ -187,3 +187,19 @@ def test_control_core_with_bad_uav_states(data, planner, profile, caplog) -> Non
         from t3p_mission.control import uav_problem
         if uav_problem(uav):
             assert len(caplog.records) > n_logged, f"bad UAV state used silently: {uav}"
+
+
+@fuzz(80)
+@given(ve=floats_any(), vn=floats_any(), hd=floats_any(), vu=floats_any(), speed=floats_any(),
+       rate=floats_any())
+def test_setpoint_types(ve, vn, hd, vu, speed, rate) -> None:
+    """The link's setpoint value types are valid from construction: finite, or a clear
+    BadInputError naming the type."""
+    from t3p_mission.link.types import BodyRateSetpoint, VelocitySetpoint
+    count(B)
+    for make, name in ((lambda: VelocitySetpoint.from_hpcs(ve, vn, hd, vu), "VelocitySetpoint"),
+                       (lambda: VelocitySetpoint.along_heading(hd, speed, vu), "VelocitySetpoint"),
+                       (lambda: BodyRateSetpoint.from_turn_rate(speed, rate), "BodyRateSetpoint")):
+        sp, err = call_contract(make, names=(name,))
+        if err is None:
+            assert all(math.isfinite(getattr(sp, f)) for f in sp.__slots__), sp

@@ -325,3 +325,24 @@ def test_control_core_survives_a_planner_that_raises(caplog) -> None:
     assert core.planner is not broken
     out = core.step(0.05, UavState(0.05, 0.0, 0.25, 0.0, 5.0), Measurement.missing(0.05, "x"))
     assert math.isfinite(out.command.heading_rate_rad_s)
+
+
+def test_kalman_rejects_a_nan_mahalanobis_distance() -> None:
+    """`d2 > gate` let a NaN distance through as an accepted update: with a nearly
+    singular S the terms of yᵀS⁻¹y overflow to +inf and -inf."""
+    from planner.kalman import ConstantVelocityKF2D
+    kf = ConstantVelocityKF2D(1.0)
+    kf.initialise(0.0, 0.0, 0.0)
+    before = kf.position
+    ok = kf.update_cov(1e305, 1e305, 1.0, 0.999999, 1.0)
+    assert not ok and kf.position == before
+
+
+def test_velocity_setpoint_with_an_infinite_heading_is_a_bad_input_error() -> None:
+    """VelocitySetpoint.from_hpcs(..., heading_rad=inf) raised ValueError (math domain
+    error) from the degree conversion before its own finite check."""
+    from t3p_mission.link.types import VelocitySetpoint
+    with pytest.raises(BadInputError, match="VelocitySetpoint"):
+        VelocitySetpoint.from_hpcs(1.0, 1.0, math.inf)
+    with pytest.raises(BadInputError, match="VelocitySetpoint"):
+        VelocitySetpoint.along_heading(math.inf, 5.0)
