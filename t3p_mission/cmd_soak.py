@@ -48,7 +48,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--traced", action="store_true",
                    help="simulation: keep every step's trace (the normal mode), to show its cost")
     p.add_argument("--no-tracemalloc", action="store_true",
-                   help="simulation: RSS and allocated blocks only (tracemalloc slows the loop about 10x)")
+                   help="simulation: RSS and allocated blocks only (tracemalloc slows the "
+                        "loop about 10x)")
     p.add_argument("--record", metavar="PATH",
                    help="flight: keep the recording here (default: a temporary file)")
     p.add_argument("--json", action="store_true", help="print the results as one JSON object")
@@ -77,6 +78,10 @@ def _f(v, spec: str = ".2f") -> str:
     return format(v, spec) if isinstance(v, (int, float)) and math.isfinite(v) else "-"
 
 
+def _failed(r: dict) -> str:
+    return ", ".join(k for k, v in r["checks"].items() if not v) or "all passed"
+
+
 def _sim_lines(r: dict) -> list[str]:
     mem, m = r["memory"], r["metrics"]
     return [
@@ -95,8 +100,7 @@ def _sim_lines(r: dict) -> list[str]:
         f"(range {_f(m.get('rd_min_m', math.nan), '.1f')} .. "
         f"{_f(m.get('rd_max_m', math.nan), '.1f')} m), circles {m.get('circles', '-')}, "
         f"transfers {m.get('transfers', '-')}",
-        f"  checks           {', '.join(k for k, v in r['checks'].items() if not v) or 'all passed'}"
-        + (f"; error {r['error']}" if r["error"] else ""),
+        f"  checks           {_failed(r)}" + (f"; error {r['error']}" if r["error"] else ""),
     ]
 
 
@@ -110,12 +114,13 @@ def _flight_lines(r: dict) -> list[str]:
         f"{_f(mem['rss_growth_mb'], '+.2f')} MB (limit {mem['growth_limit_mb']:g}); "
         f"mission lists {mem.get('mission_lists_mb', {})}",
         f"  in band          {_f(100 * r['in_band_frac'], '.1f')} %; setpoints "
-        f"{_f(ms.get('setpoint_rate_hz'))} Hz; latency median {_f(ms.get('latency_ms_median'), '.1f')} "
+        f"{_f(ms.get('setpoint_rate_hz'))} Hz; latency median "
+        f"{_f(ms.get('latency_ms_median'), '.1f')} "
         f"ms, p99 {_f(ms.get('latency_ms_p99'), '.1f')} ms",
         f"  end              {ms.get('end_reason', '-')} (vehicle in "
         f"{ms.get('final_flight_mode', '-')}); error {ms.get('error')}; ERROR logs "
         f"{r['error_logs']}",
-        f"  checks           {', '.join(k for k, v in r['checks'].items() if not v) or 'all passed'}",
+        f"  checks           {_failed(r)}",
     ]
 
 

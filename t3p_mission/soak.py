@@ -10,9 +10,11 @@ finite, the heading rate within u_max, and the memory sampled: the process's res
 set (psutil RSS, which also holds numpy's and the allocator's pages) and, with
 `trace_python`, tracemalloc's traced size (Python allocations only; tracemalloc slows
 the planners' loop about 10x, measured), and always the allocator's block count
-(`sys.getallocatedblocks()`, free). Growth = end - start, where start is the first sample after
-`warmup_s` simulated seconds (caches filled, the planner in its steady state) and end
-is after the run; `gc.collect()` runs before each sample so that garbage waiting for
+(`sys.getallocatedblocks()`, free). Growth = end - start, where start is the first
+sample after `warmup_s` simulated seconds (caches filled, the planner in its steady
+state) and end the sample after the last step, still inside the run (the same working
+set: chunk buffers, random draws; the reading after the run returned is reported too);
+`gc.collect()` runs before each sample so that garbage waiting for
 the cycle collector does not count as growth.
 
 Simulated flight (`run_flight_soak`): `run_flight` with the built-in vehicle, real
@@ -43,7 +45,7 @@ import tempfile
 import time
 import tracemalloc
 import traceback
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -206,6 +208,7 @@ class _ChunkCheck:
         self.speed_cmd_max = -math.inf
         self.modes: collections.Counter[str] = collections.Counter()
         self.start: MemorySample | None = None
+        self.last: MemorySample | None = None
 
     def __call__(self, cols: dict, k_end: int) -> None:
         n = len(cols["t_s"])
@@ -239,7 +242,7 @@ class _ChunkCheck:
             self.start = self.probe.sample("start", t_end)
             self.probe.reset_traced_peak()
         else:
-            self.probe.sample("run", t_end)
+            self.last = self.probe.sample("run", t_end)
 
 
 def run_sim_soak(spec: SimSoakSpec) -> dict:
@@ -271,9 +274,14 @@ def run_sim_soak(spec: SimSoakSpec) -> dict:
             error = f"{type(exc).__name__}: {exc}"
             result = None
         run_wall_s = time.perf_counter() - run_t0
-        end = probe.sample("end", check.steps * config.dt_s)
+        # end: the last reading inside the run (after its last step, with the same working
+        # set as at start: chunk buffers, random draws); after: once it has returned
+        end = check.last
         traced_peak = probe.traced_peak_b()
+        after = probe.sample("after", check.steps * config.dt_s)
         mem = memory_summary(probe.samples, check.start, end, traced_peak)
+        mem["rss_after_return_mb"] = after.rss_b / _MB
+        mem["traced_after_return_mb"] = after.traced_b / _MB if after.traced_b >= 0 else math.nan
     finally:
         probe.close()
     metrics = result.metrics if result is not None else {}
@@ -288,7 +296,8 @@ def run_sim_soak(spec: SimSoakSpec) -> dict:
         "outputs_finite": non_finite_total == 0,
         "metrics_finite": not bad_metrics and bool(metrics),
         "heading_rate_within_u_max": check.u_over == 0,
-        "ran_full_duration": result is not None and check.steps == int(round(duration_s / config.dt_s)) + 1,
+        "ran_full_duration": (result is not None
+                              and check.steps == int(round(duration_s / config.dt_s)) + 1),
         "rss_growth_under_limit": bool(mem["rss_growth_mb"] < GROWTH_LIMIT_MB),
     }
     if spec.trace_python:
@@ -533,7 +542,3 @@ async def run_flight_soak(spec: FlightSoakSpec) -> dict:
         "error": error, "checks": checks, "passed": all(checks.values()),
     }
 
-
-def spec_dict(spec: SimSoakSpec | FlightSoakSpec) -> dict:
-    d = asdict(spec)
-    return {k: (str(v) if isinstance(v, Path) else v) for k, v in d.items()}

@@ -32,7 +32,8 @@ def assert_same_metrics(traced: dict, streamed: dict, label: str) -> None:
             assert b == pytest.approx(a, rel=2e-3), f"{label}: {k} traced {a} streamed {b}"
         else:
             # the same numbers, summed in another order
-            assert b == pytest.approx(a, rel=1e-9, abs=1e-9), f"{label}: {k} traced {a} streamed {b}"
+            assert b == pytest.approx(a, rel=1e-9, abs=1e-9), \
+                f"{label}: {k} traced {a} streamed {b}"
 
 
 def synthetic_traces(n: int, rng: np.random.Generator, acquire_at: int | None,
