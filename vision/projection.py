@@ -47,6 +47,10 @@ _UNDISTORT_CRITERIA = (cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 30, 1e-9
 #: A ray must point down by at least this much (sine of the depression angle) to meet
 #: the ground; 1e-6 rad is numerically "at the horizon" and far beyond any max range.
 _MIN_DOWN_COMPONENT = 1e-6
+#: Largest plausible |east|, |north|, |up| of the vehicle (m): 10 000 km. The link drops
+#: positions beyond 1000 km; far beyond, a pose is garbage (at 1e308 m the ground point
+#: minus the vehicle rounds to a range of exactly 0).
+MAX_POSE_M = 1e7
 #: Finite-difference steps for the Jacobian: small against the noise they propagate but
 #: far above float rounding (pixel 0.05 px, angles 1e-5 rad, height 1 mm, depth 1 mm).
 _STEP_PX = 0.05
@@ -200,6 +204,8 @@ class Projector:
             return ProjectionResult(t_s, False, "non-finite pixel")
         if not pose.is_finite():
             return ProjectionResult(t_s, False, "non-finite vehicle pose")
+        if max(abs(pose.east_m), abs(pose.north_m), abs(pose.up_m)) > MAX_POSE_M:
+            return ProjectionResult(t_s, False, f"vehicle pose beyond {MAX_POSE_M:g} m")
         w, h = self.intrinsics.width_px, self.intrinsics.height_px
         if not (-0.5 <= u_px <= w - 0.5 and -0.5 <= v_px <= h - 0.5):
             return ProjectionResult(t_s, False, "pixel outside the image")
@@ -217,8 +223,11 @@ class Projector:
         rb = self._range_bearing
         try:
             l0, th0, e0, n0 = rb(x0, y0, r0, c0, pose, d)
+            if not all(math.isfinite(v) for v in (l0, th0, e0, n0)):
+                return ProjectionResult(t_s, False, "ground point not finite (pose or ray "
+                                                    "too large)")
             if l0 > self.max_range_m:
-                return ProjectionResult(t_s, False, f"beyond max range ({l0:.0f} m > "
+                return ProjectionResult(t_s, False, f"beyond max range ({l0:.6g} m > "
                                                     f"{self.max_range_m:.0f} m)")
             cols: list[tuple[float, float]] = []   # ∂(l, θ)/∂q_i, one per input
             sig: list[float] = []                  # σ of each input
@@ -260,6 +269,8 @@ class Projector:
         var_l = sum((a * sg) ** 2 for (a, _), sg in zip(cols, sig))
         var_t = sum((b * sg) ** 2 for (_, b), sg in zip(cols, sig))
         cov_lt = sum(a * b * sg * sg for (a, b), sg in zip(cols, sig))
+        if not all(math.isfinite(v) for v in (var_l, var_t, cov_lt)):
+            return ProjectionResult(t_s, False, "covariance not finite")
         return ProjectionResult(t_s, True, "", l0, th0, (var_l, cov_lt, cov_lt, var_t),
                                 e0, n0, use_depth)
 

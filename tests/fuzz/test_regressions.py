@@ -346,3 +346,16 @@ def test_velocity_setpoint_with_an_infinite_heading_is_a_bad_input_error() -> No
         VelocitySetpoint.from_hpcs(1.0, 1.0, math.inf)
     with pytest.raises(BadInputError, match="VelocitySetpoint"):
         VelocitySetpoint.along_heading(math.inf, 5.0)
+
+
+@pytest.mark.parametrize("pose", [(1e308, 1e308, 100.0), (0.0, 0.0, 1e300), (2e7, 0.0, 50.0)])
+def test_projection_of_an_absurd_pose_is_invalid(pose) -> None:
+    """At east = north = 1e308 m the projection returned a valid range of exactly 0 m
+    (the ground point minus the vehicle rounded to 0); a huge height printed a 300-digit
+    range in the reason."""
+    from vision.camera import CameraMount, Intrinsics
+    from vision.pose import VehiclePose
+    from vision.projection import Projector
+    proj = Projector(Intrinsics.from_hfov(640, 480, 69.0))
+    r = proj.project(0.0, 320.0, 400.0, VehiclePose(*pose), CameraMount.from_deg(0, -35, 0))
+    assert not r.valid and len(r.reason) < 80, r.reason
