@@ -65,6 +65,9 @@ _MB = 1e6
 #: Pure-simulation chunk (steps): 4096 steps of 0.05 s = 204.8 s simulated, so a 2 h
 #: soak is sampled 35 times; the chunk buffers are 17 x 4096 floats (560 kB).
 SIM_CHUNK_STEPS = 4096
+#: Pure simulation: a short run's chunks are made smaller so that it is sampled this
+#: many times at least.
+_MIN_SAMPLES = 20
 #: Pure simulation: memory is measured from this much simulated time on (s).
 SIM_WARMUP_S = 600.0
 #: Flight: the target track is this much longer than the flight (s): takeoff and
@@ -239,7 +242,7 @@ class _ChunkCheck:
         self.modes.update(cols["mode"])
         t_end = k_end * self.dt_s
         if self.start is None and t_end >= self.warmup_s:
-            self.start = self.probe.sample("start", t_end)
+            self.start = self.last = self.probe.sample("start", t_end)
             self.probe.reset_traced_peak()
         else:
             self.last = self.probe.sample("run", t_end)
@@ -263,12 +266,15 @@ def run_sim_soak(spec: SimSoakSpec) -> dict:
         track = make_manoeuvres(profile, seed=spec.seed, duration_s=duration_s)
         planner = make_planner(spec.planner, profile)
         check = _ChunkCheck(profile, probe, config.dt_s, min(spec.warmup_s, 0.5 * duration_s))
+        # a short run is still sampled at least _MIN_SAMPLES times
+        steps = int(round(duration_s / config.dt_s)) + 1
+        chunk = max(1, min(spec.chunk_steps, steps // _MIN_SAMPLES))
         run_t0 = time.perf_counter()
         try:
             result = run_simulation(planner, track, config, np.random.default_rng(spec.seed),
                                     step_timer=time.perf_counter_ns,
                                     keep_traces=spec.keep_traces,
-                                    chunk_steps=spec.chunk_steps, on_chunk=check)
+                                    chunk_steps=chunk, on_chunk=check)
         except Exception as exc:  # noqa: BLE001 - a soak reports what escaped
             log.error("soak %s: %s", spec.planner, exc, exc_info=True)
             error = f"{type(exc).__name__}: {exc}"
@@ -296,8 +302,7 @@ def run_sim_soak(spec: SimSoakSpec) -> dict:
         "outputs_finite": non_finite_total == 0,
         "metrics_finite": not bad_metrics and bool(metrics),
         "heading_rate_within_u_max": check.u_over == 0,
-        "ran_full_duration": (result is not None
-                              and check.steps == int(round(duration_s / config.dt_s)) + 1),
+        "ran_full_duration": result is not None and check.steps == steps,
         "rss_growth_under_limit": bool(mem["rss_growth_mb"] < GROWTH_LIMIT_MB),
     }
     if spec.trace_python:
