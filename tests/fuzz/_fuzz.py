@@ -4,8 +4,10 @@ Profiles (select with HYPOTHESIS_PROFILE, default `ci`):
 - `ci`: a modest number of examples, derandomized (the same examples on every run), no
   example database, no deadline (the machine is shared): the whole tests/fuzz/ runs in
   well under a minute on one core;
-- `fuzz`: 25 times as many examples, random (a new search each run): for a long
-  campaign by hand, e.g. `HYPOTHESIS_PROFILE=fuzz python -m pytest tests/fuzz -q -s`.
+- `fuzz`: 25 times as many examples (T3P_FUZZ_SCALE=N for N times), random (a new
+  search each run): for a long campaign by hand, e.g.
+  `HYPOTHESIS_PROFILE=fuzz python -m pytest tests/fuzz -q`. T3P_FUZZ_COUNTS=FILE
+  writes the examples run per boundary as JSON.
 
 The profiles are applied per test (`@fuzz(n)`, n = the ci profile's examples for that
 test), never loaded globally, so other tests' own settings stay as they are.
@@ -30,8 +32,8 @@ from hypothesis import strategies as st
 
 from planner.errors import T3pError
 
-#: the fuzz profile runs this many times the ci profile's examples
-FUZZ_SCALE = 25
+#: the fuzz profile runs this many times the ci profile's examples (T3P_FUZZ_SCALE)
+FUZZ_SCALE = int(os.environ.get("T3P_FUZZ_SCALE", "25"))
 
 settings.register_profile(
     "ci", derandomize=True, database=None, deadline=None, print_blob=True,

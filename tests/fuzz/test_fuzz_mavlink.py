@@ -95,7 +95,7 @@ def _new_handler_errors(records) -> list[str]:
             continue
         exc = r.exc_info[1] if r.exc_info else None
         if exc is not None and str(exc) in KNOWN_HANDLER_BUGS:
-            count(B + " (known simvehicle bug hit)")
+            count(B + ": known-bug log records")
             continue
         out.append(f"{r.getMessage()}: {exc!r}")
     return out
