@@ -49,7 +49,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="simulation: keep every step's trace (the normal mode), to show its cost")
     p.add_argument("--no-tracemalloc", action="store_true",
                    help="simulation: RSS and allocated blocks only (tracemalloc slows the "
-                        "loop about 10x)")
+                        "loop 10-20x)")
     p.add_argument("--record", metavar="PATH",
                    help="flight: keep the recording here (default: a temporary file)")
     p.add_argument("--json", action="store_true", help="print the results as one JSON object")

@@ -9,7 +9,7 @@ traces). After every chunk of steps the commanded outputs and the UAV state are 
 finite, the heading rate within u_max, and the memory sampled: the process's resident
 set (psutil RSS, which also holds numpy's and the allocator's pages) and, with
 `trace_python`, tracemalloc's traced size (Python allocations only; tracemalloc slows
-the planners' loop about 10x, measured), and always the allocator's block count
+the planners' loop 10-20x, measured), and always the allocator's block count
 (`sys.getallocatedblocks()`, free). Growth = end - start, where start is the first
 sample after `warmup_s` simulated seconds (caches filled, the planner in its steady
 state) and end the sample after the last step, still inside the run (the same working

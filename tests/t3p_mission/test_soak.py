@@ -42,7 +42,7 @@ def assert_survived(r: dict) -> None:
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("planner", ["acs-vf", "ctppa"])
 def test_two_hour_soak_memory_flat(planner: str) -> None:
-    # RSS and the allocator's block count (tracemalloc would make this 10x slower: its
+    # RSS and the allocator's block count (tracemalloc would make this 10-20x slower: its
     # traced size is checked on a shorter run below)
     r = run_sim_soak(SimSoakSpec(planner=planner, sim_hours=2.0, seed=0, trace_python=False))
     print(describe(r))
