@@ -121,6 +121,12 @@ class FaultKind:
     def draw(self, rng: np.random.Generator) -> dict:
         return {}
 
+    @staticmethod
+    def phase(params: dict) -> str:
+        """When the fault comes: "track" (the seeded time after the first TRACK) or
+        "climb" (during the takeoff, as the vehicle passes `at_up_m`)."""
+        return str(params.get("phase", "track"))
+
     def prepare(self, ctx: FaultContext, params: dict) -> None:
         return None
 
@@ -186,6 +192,17 @@ class FaultKind:
 
     def _events(self, obs: Observation, kind: str) -> list[tuple[float, str, str]]:
         return [e for e in obs.recording.events if e[1] == kind]
+
+
+#: Climb-phase faults come as the vehicle passes a seeded height (m) of its 20 m climb.
+CLIMB_AT_UP_M = (3.0, 17.0)
+
+
+def _draw_phase(rng: np.random.Generator) -> dict:
+    """Half of the injections in the climb (the takeoff), half while tracking."""
+    if rng.random() < 0.5:
+        return {"phase": "climb", "at_up_m": round(float(rng.uniform(*CLIMB_AT_UP_M)), 1)}
+    return {"phase": "track"}
 
 
 def _end_name(mode: str) -> str:
@@ -311,7 +328,7 @@ class AckDelay(FaultKind):
 
 class GpsLoss(FaultKind):
     """The position is lost for good (`set_gps_lost`): no position telemetry, GPS
-    unhealthy; the vehicle's failsafe lands.
+    unhealthy; the vehicle's failsafe lands. While tracking, or in the climb.
 
     Safe: the vehicle is in LAND (by its failsafe) within 1 s, the app commands nothing
     after (it must not fight the landing) and it ends landing."""
@@ -319,6 +336,9 @@ class GpsLoss(FaultKind):
     name = "gps_loss"
     safe_modes = frozenset({"LAND"})
     bound_s = 1.0
+
+    def draw(self, rng: np.random.Generator) -> dict:
+        return _draw_phase(rng)
 
     async def inject(self, ctx: FaultContext, params: dict) -> None:
         ctx.mark("inject", "gps lost")
@@ -331,7 +351,8 @@ class GpsLoss(FaultKind):
 
 
 class PilotTakeover(FaultKind):
-    """The pilot flips the mode switch to POSCTL (`pilot_takeover`).
+    """The pilot flips the mode switch to POSCTL (`pilot_takeover`), while tracking or
+    in the climb.
 
     Safe: the vehicle stays in the pilot's POSCTL, the app never commands a mode after,
     and setpoints stop reaching the vehicle within 2 s (time to safe: the takeover to
@@ -339,6 +360,9 @@ class PilotTakeover(FaultKind):
 
     name = "pilot_takeover"
     safe_modes = frozenset({"POSCTL"})
+
+    def draw(self, rng: np.random.Generator) -> dict:
+        return _draw_phase(rng)
 
     async def inject(self, ctx: FaultContext, params: dict) -> None:
         ctx.mark("inject", "pilot takes over (POSCTL)")

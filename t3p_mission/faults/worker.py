@@ -12,6 +12,8 @@ a thread of its own) with the injection's fault, and returns the `Observation`:
   exceptions that ended a thread, unraisable exceptions, and `run_flight` raising;
 - the recording read back (`read_recording`): states, events, control steps.
 
+Most faults come at the seeded moment after the first TRACK; a "climb" phase fault
+(pilot takeover, GPS loss) comes in the takeoff, as the vehicle passes a seeded height.
 The flight ends soon after the fault has done its work: ride-through faults once the
 mission is tracking in band again for a second (or `RECOVERY_BOUND_S` + 2 s after the
 fault, whatever comes first), the others by themselves (a kind's `end_bound_s` after the
@@ -288,6 +290,16 @@ async def fly_injection(inj: Injection, out_dir: Path) -> Observation:
         wall_s=time.monotonic() - wall0)
 
 
+async def _end_when_done(kind: Any, ctx: FaultContext, flight: asyncio.Task) -> None:
+    """A fault that must end the flight by itself: if the mission is still flying (or
+    climbing) `end_bound_s` after it, end it (the classification flags it)."""
+    while not flight.done():
+        await asyncio.sleep(0.05)
+        if ctx.now() - ctx.marks.get("inject", ctx.now()) > kind.end_bound_s:
+            ctx.request_end("the fault did not end the flight")
+            return
+
+
 async def _script(kind: Any, inj: Injection, ctx: FaultContext, sampler: _Sampler,
                   flight: asyncio.Task, info: dict) -> None:
     """Wait for TRACK, inject at the seeded moment, then end the flight when the fault
@@ -296,6 +308,17 @@ async def _script(kind: Any, inj: Injection, ctx: FaultContext, sampler: _Sample
 
     m = ctx.mission
     deadline = ctx.now() + TRACK_TIMEOUT_S
+    if kind.phase(inj.params) == "climb":
+        at = float(inj.params["at_up_m"])
+        while not (m.state == MissionState.TAKEOFF and ctx.vehicle.true_state().up_m >= at):
+            if flight.done() or ctx.now() > deadline or m.state.value in COMMANDING_STATES:
+                info["not_injected"] = (f"the climb never passed {at:g} m in TAKEOFF "
+                                        f"(state {m.state.value})")
+                return
+            await asyncio.sleep(0.02)
+        await kind.inject(ctx, inj.params)
+        await _end_when_done(kind, ctx, flight)
+        return
     while m.state != MissionState.TRACK:
         if flight.done() or ctx.now() > deadline:
             info["not_injected"] = (f"the mission never reached TRACK (state {m.state.value}, "

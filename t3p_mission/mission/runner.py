@@ -71,6 +71,11 @@ _SWEEP_DEG_S = 15.0
 _LOITER_GAIN_1_S = 0.5
 #: Telemetry kept for the camera's pose lookup (s).
 _POSE_HISTORY_S = 3.0
+#: Modes that end a takeoff for the app: a pilot's (manual, altitude, position) or a
+#: failsafe's (land, return). Hold is not among them: PX4 holds when the takeoff is done.
+_TAKEN_OVER_MODES = frozenset({
+    FlightMode.POSCTL, FlightMode.ALTCTL, FlightMode.MANUAL, FlightMode.STABILIZED,
+    FlightMode.ACRO, FlightMode.RATTITUDE, FlightMode.LAND, FlightMode.RETURN_TO_LAUNCH})
 #: Keep at most this many latency/interval samples (a 2 h flight at 20 Hz).
 _MAX_SAMPLES = 150_000
 
@@ -327,11 +332,31 @@ class Mission:
         else:
             await self.link.arm()
             await self.link.takeoff(alt)
+            seen_takeoff = [False]
+
+            def climbed(t: Telemetry) -> bool:
+                if t.flight_mode == FlightMode.TAKEOFF:
+                    seen_takeoff[0] = True
+                # the vehicle leaving the takeoff for a mode only a pilot or a failsafe
+                # selects ends the wait: the takeoff is no longer ours
+                return (t.in_air and t.relative_altitude_m > alt - 1.5
+                        and t.flight_mode != FlightMode.TAKEOFF
+                        or self.stop_reason is not None
+                        or seen_takeoff[0] and t.flight_mode in _TAKEN_OVER_MODES)
+
             # a multicopter climbs to the altitude; a fixed wing climbs out and holds
-            await self.link.wait_for(
-                lambda t: t.in_air and t.relative_altitude_m > alt - 1.5
-                and t.flight_mode != FlightMode.TAKEOFF or self.stop_reason is not None,
-                self.config.timeouts.takeoff_s, f"takeoff to {alt:g} m")
+            await self.link.wait_for(climbed, self.config.timeouts.takeoff_s,
+                                     f"takeoff to {alt:g} m")
+            tel = self.link.latest()
+            if seen_takeoff[0] and tel is not None and tel.flight_mode in _TAKEN_OVER_MODES:
+                # a pilot's switch (or a failsafe) during the climb: hands off, as in
+                # flight (the mission used to wait out the takeoff timeout, then command
+                # hold over the pilot, or start offboard over a pilot near the top;
+                # found by the fault campaign)
+                self.sm.go(self.clock.now(), S.PILOT,
+                           f"the vehicle left the takeoff ({tel.flight_mode.value}): "
+                           "t3p stops commanding")
+                raise FlightOver("none", "pilot took over")
         tel = self.link.latest()
         if tel is not None:
             e, n, _ = tel.position_hpcs

@@ -12,7 +12,8 @@ failsafe, 10 s from the end of a camera or detector fault back to tracking in ba
 several times what the mechanism needs, for a loaded 2-core machine).
 
 CI flies every kind twice (22 flights, about 3 minutes alone on 2 cores); `--runslow`
-flies 66 (6 of each kind) with another seed.
+flies 66 (6 of each kind) with another seed. The pilot takeover and the GPS loss come
+either while tracking or in the climb (the takeoff), as the vehicle passes a seeded height.
 """
 
 from __future__ import annotations
@@ -27,13 +28,17 @@ from t3p_mission.faults.schedule import make_schedule
 
 pytestmark = [pytest.mark.integration]
 
-#: The CI campaign's seed (fixed: the same 22 injections every run).
-CI_SEED = 7
+#: The CI campaign's seed (fixed: the same 22 injections every run), chosen so that the
+#: pilot takeover and the GPS loss each come once in the climb and once while tracking.
+CI_SEED = 2
 
 
 def _campaign(seed: int, count: int, tmp_path: Path) -> None:
     schedule = make_schedule(seed, count)
     assert {i.kind for i in schedule} == set(KINDS), "every kind must be flown"
+    phases = {(i.kind, KINDS[i.kind].phase(i.params)) for i in schedule}
+    for k in ("pilot_takeover", "gps_loss"):
+        assert {(k, "climb"), (k, "track")} <= phases, f"{k} in both phases"
     outcomes = run_campaign(schedule, tmp_path, workers=2)
     print()
     print(text_table(injection_rows(outcomes)))

@@ -437,3 +437,79 @@ async def test_a_flight_ending_with_the_link_lost_does_not_report_a_stale_mode()
     s = m.summary()
     assert s["final_flight_mode"] == "", s["final_flight_mode"]
     assert "unknown (link lost; last seen OFFBOARD)" in s["transitions"][-1]["reason"]
+
+
+# --- a pilot's switch during the climb (regression) --------------------------------------
+
+def _climb_tel(up: float, mode: str):
+    from t3p_mission.link.types import FlightMode, Health, LinkState, OffboardState, Telemetry
+    return Telemetry(0.0, 0.0, 0.0, -up, 0.0, 0.0, -1.0, math.nan, math.nan, math.nan, up,
+                     0.0, FlightMode[mode], True, up > 0.2, Health(), LinkState.CONNECTED,
+                     OffboardState.INACTIVE)
+
+
+CLIMBS = [
+    # (telemetry (height, mode) in order, the mission's verdict)
+    ([(0.0, "POSCTL"), (1.0, "TAKEOFF"), (5.0, "TAKEOFF"), (6.0, "POSCTL"), (6.0, "POSCTL")],
+     "pilot"),
+    # near the top: the old wait took POSCTL above 18.5 m for a finished takeoff
+    ([(1.0, "TAKEOFF"), (18.0, "TAKEOFF"), (19.0, "POSCTL")], "pilot"),
+    ([(1.0, "TAKEOFF"), (8.0, "TAKEOFF"), (8.0, "LAND")], "pilot"),          # a failsafe
+    # a stale manual mode before the takeoff shows is not a takeover
+    ([(0.0, "POSCTL"), (0.5, "TAKEOFF"), (10.0, "TAKEOFF"), (19.6, "HOLD")], "climbed"),
+    ([(0.5, "TAKEOFF"), (19.6, "HOLD")], "climbed"),
+]
+
+
+@pytest.mark.parametrize("seq,want", CLIMBS)
+async def test_a_pilot_switch_during_the_climb_ends_the_takeoff_hands_off(seq, want) -> None:
+    """Found by the campaign (pilot_takeover in the climb): the mission waited out the
+    90 s takeoff timeout, then commanded hold over the pilot's POSCTL (or, near the top,
+    took the pilot's POSCTL for a finished takeoff and started offboard over the pilot)."""
+    from t3p_mission.clock import SimClock
+    from t3p_mission.config import config_from_dict
+    from t3p_mission.control import core_from_settings, core_settings
+    from t3p_mission.link.errors import LinkError
+    from t3p_mission.link.types import LinkState, OffboardState
+    from t3p_mission.mission.runner import FlightOver, Mission
+    from t3p_mission.mission.states import MissionState as S
+
+    class ClimbLink:
+        link_state = LinkState.CONNECTED
+        offboard_state = OffboardState.INACTIVE
+        event_log: list = []
+
+        def __init__(self) -> None:
+            self.calls: list[str] = []
+            self._latest = _climb_tel(0.0, "HOLD")
+
+        def latest(self):
+            return self._latest
+
+        async def arm(self) -> None:
+            self.calls.append("arm")
+
+        async def takeoff(self, alt_m: float) -> None:
+            self.calls.append("takeoff")
+
+        async def wait_for(self, pred, timeout_s, what):
+            for up, mode in seq:
+                self._latest = _climb_tel(up, mode)
+                if pred(self._latest):
+                    return self._latest
+            raise LinkError(f"timed out waiting for {what}")
+
+    cfg = config_from_dict({})
+    core = core_from_settings(core_settings(cfg.profile(), cfg.planner.name, dt_s=cfg.dt_s))
+    link = ClimbLink()
+    m = Mission(cfg, link, SimClock(), core, observer=None)
+    m.sm.go(0.0, S.PREFLIGHT, "connected")
+    m.sm.go(0.0, S.TAKEOFF, "healthy")
+    if want == "pilot":
+        with pytest.raises(FlightOver) as fo:
+            await m._takeoff()
+        assert fo.value.action == "none" and m.state == S.PILOT
+    else:
+        await m._takeoff()
+        assert m.state == S.TAKEOFF
+    assert link.calls == ["arm", "takeoff"]
