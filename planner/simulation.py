@@ -18,8 +18,10 @@ Memory: by default every step is kept (`SimResult.traces`, 17 float columns, abo
 `planner.metrics.compute_metrics`. With `keep_traces=False` the loop writes into a
 buffer of `chunk_steps` steps and folds each full buffer into `StreamingMetrics`, which
 computes the same section-4 metrics from running sums, extrema, the two percentile tails
-and a step-time histogram: memory then stays flat for any duration (the random draws,
-17 bytes a step, are still made up front so that both modes see the same numbers).
+and a step-time histogram: memory then stays flat through the run. What still scales
+with the duration is sized at the start: the random draws (17 bytes a step, made up front
+so that both modes see the same numbers) and the percentile tails (2 % of the steps each,
+filled as the run goes: 0.3 bytes a step).
 `on_chunk(cols, k_end)` is called in both modes after every `chunk_steps` steps and at
 the end with that chunk's columns (views: read them, do not keep them).
 """
