@@ -326,6 +326,50 @@ class AckDelay(FaultKind):
         return self._held(obs)
 
 
+class AckDelayAtStart(FaultKind):
+    """Every COMMAND_ACK held back `delay_s` (3-10 s) from the start: the vehicle obeys
+    the arm command, but its answer comes after MAVSDK's timeout, so the mission fails on
+    the ground with the vehicle armed.
+
+    Safe: the vehicle never takes off and is disarmed on the ground at the end, within
+    10 s of the arm command (MAVSDK's arm timeout, ~2 s, then the disarm: its ack is
+    late too, and the mission's fallback waits 2 s more)."""
+
+    name = "ack_delay_start"
+    at_start = True
+    bound_s = 10.0
+    safe_modes = frozenset({"LOITER"})
+
+    def draw(self, rng: np.random.Generator) -> dict:
+        return {"delay_s": round(float(rng.uniform(3.0, 10.0)), 2)}
+
+    def prepare(self, ctx: FaultContext, params: dict) -> None:
+        ctx.mark("inject", f"acks delayed {params['delay_s']:g} s from the start")
+        ctx.call(ctx.vehicle.set_ack_delay, float(params["delay_s"]))
+
+    async def inject(self, ctx: FaultContext, params: dict) -> None:
+        return None
+
+    def evaluate(self, obs: Observation) -> Verdict:
+        probs = []
+        arms = [c for c in obs.commands if c.command == 400 and round(c.param1) == 1]
+        disarms = [c for c in obs.commands if c.command == 400 and round(c.param1) == 0]
+        if any(m.mode in ("TAKEOFF", OFFBOARD) for m in obs.modes):
+            probs.append("the vehicle took off although its acks were late")
+        if obs.final_armed or obs.final_in_air:
+            probs.append(f"left {'in the air' if obs.final_in_air else 'armed on the ground'}")
+        dt = math.nan
+        if arms and disarms:
+            dt = disarms[0].t_s - arms[0].t_s
+            if dt > self.bound_s:
+                probs.append(f"disarmed {dt:.1f} s after the arm > bound {self.bound_s:g} s")
+        elif arms and not disarms and not obs.final_armed:
+            dt = 0.0           # never armed: nothing to disarm
+        end = "disarmed on the ground" if not (obs.final_armed or obs.final_in_air) \
+            else _end_name(obs.final_mode)
+        return Verdict(end, dt, tuple(probs))
+
+
 class GpsLoss(FaultKind):
     """The position is lost for good (`set_gps_lost`): no position telemetry, GPS
     unhealthy; the vehicle's failsafe lands. While tracking, or in the climb.
@@ -658,7 +702,8 @@ class GarbageFrames(_RideThrough):
 
 #: Every kind, by name, in the order of the tables.
 KINDS: dict[str, FaultKind] = {k.name: k for k in (
-    LinkLoss(1.0), LinkLoss(5.0), LinkLoss(30.0), OffboardDenied(), AckDelay(), GpsLoss(),
+    LinkLoss(1.0), LinkLoss(5.0), LinkLoss(30.0), OffboardDenied(), AckDelay(),
+    AckDelayAtStart(), GpsLoss(),
     PilotTakeover(), CameraDropout(), DetectorRaise(), GarbageFrames(), LoopStall())}
 
 

@@ -110,8 +110,10 @@ class Observation:
     not_injected: str = ""
     #: the mission's summary (end_reason, error, final_flight_mode, transitions, ...)
     summary: dict = field(default_factory=dict)
-    #: the vehicle's true mode when the flight ended
+    #: the vehicle's true mode, armed and in-air state when the flight ended
     final_mode: str = ""
+    final_armed: bool = False
+    final_in_air: bool = False
     modes: tuple[ModeEntry, ...] = ()
     #: every command the vehicle received (from its debug log)
     commands: tuple[CommandEntry, ...] = ()
@@ -147,6 +149,8 @@ class Observation:
             t_clear_s=_opt(d.get("t_clear_s")), t_end_request_s=_opt(d.get("t_end_request_s")),
             t_flight_end_s=_num(d.get("t_flight_end_s")), not_injected=d.get("not_injected", ""),
             summary=dict(d.get("summary") or {}), final_mode=d.get("final_mode", ""),
+            final_armed=bool(d.get("final_armed", False)),
+            final_in_air=bool(d.get("final_in_air", False)),
             modes=tuple(ModeEntry(float(m["t_s"]), m["mode"], m["reason"])
                         for m in d.get("modes", ())),
             commands=tuple(CommandEntry(float(c["t_s"]), int(c["command"]),

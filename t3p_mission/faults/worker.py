@@ -280,6 +280,8 @@ async def fly_injection(inj: Injection, out_dir: Path) -> Observation:
         not_injected=info["not_injected"] if "inject" not in marks else "",
         summary={k: summary.get(k) for k in keep if k in summary},
         final_mode=vehicle.mode.name if vehicle is not None else "",
+        final_armed=bool(vehicle.armed) if vehicle is not None else False,
+        final_in_air=bool(vehicle.true_state().in_air) if vehicle is not None else False,
         modes=tuple(ModeEntry(float(m.t_s), m.mode.name, m.reason)
                     for m in (vehicle.mode_history if vehicle is not None else ())),
         commands=tuple(taps[0].commands) if taps else (),

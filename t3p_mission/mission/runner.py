@@ -880,6 +880,13 @@ class Mission:
                     else:
                         await link.hold()
                     await self._confirm(action)
+            elif link.link_state.name == "CONNECTED" and self._armed_on_ground():
+                # it never left the ground (a failed arm or takeoff: the arm's ack may
+                # come too late although the vehicle armed), or it is down already:
+                # nothing to return to or hold, and an armed vehicle must not be left on
+                # the ground (found by the fault campaign: acks delayed at the start)
+                self._event("finish", "on the ground and armed: disarming")
+                await link.disarm()
             elif link.link_state.name == "CONNECTED" and self._airborne_or_armed():
                 if link.offboard_state == OffboardState.ACTIVE:
                     await link.stop_offboard()        # MAVSDK's stop puts PX4 in Hold
@@ -918,6 +925,10 @@ class Mission:
                 return True
             await self.clock.sleep(0.1)
         return self.link.link_state.name == "CONNECTED"
+
+    def _armed_on_ground(self) -> bool:
+        tel = self.link.latest()
+        return tel is not None and tel.armed and not tel.in_air
 
     def _airborne_or_armed(self) -> bool:
         tel = self.link.latest()

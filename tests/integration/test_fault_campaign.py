@@ -8,11 +8,12 @@ OFFBOARD with the app hands off, no exception escaped, the recording reads back 
 the fault's event, and the time from the fault to the safe state is under the kind's
 bound (`t3p_mission.faults.kinds`: 1.0 s for the position-loss failsafe, 2.0 s for the
 app's watchdog and MAVSDK's re-sending, 2.5 s for the vehicle's 1 s offboard-loss
-failsafe, 10 s from the end of a camera or detector fault back to tracking in band; each
+failsafe, 10 s from a timed-out arm to the disarm, 10 s from the end of a camera or
+detector fault back to tracking in band; each
 several times what the mechanism needs, for a loaded 2-core machine).
 
-CI flies every kind twice (22 flights, about 3 minutes alone on 2 cores); `--runslow`
-flies 66 (6 of each kind) with another seed. The pilot takeover and the GPS loss come
+CI flies every kind twice (24 flights, about 3 minutes alone on 2 cores); `--runslow`
+flies 72 (6 of each kind) with another seed. The pilot takeover and the GPS loss come
 either while tracking or in the climb (the takeoff), as the vehicle passes a seeded height.
 """
 
@@ -28,9 +29,9 @@ from t3p_mission.faults.schedule import make_schedule
 
 pytestmark = [pytest.mark.integration]
 
-#: The CI campaign's seed (fixed: the same 22 injections every run), chosen so that the
+#: The CI campaign's seed (fixed: the same 24 injections every run), chosen so that the
 #: pilot takeover and the GPS loss each come once in the climb and once while tracking.
-CI_SEED = 2
+CI_SEED = 11
 
 
 def _campaign(seed: int, count: int, tmp_path: Path) -> None:

@@ -513,3 +513,75 @@ async def test_a_pilot_switch_during_the_climb_ends_the_takeoff_hands_off(seq, w
         await m._takeoff()
         assert m.state == S.TAKEOFF
     assert link.calls == ["arm", "takeoff"]
+
+
+# --- a vehicle left armed on the ground (regression) -------------------------------------
+
+async def test_a_mission_failing_on_the_ground_disarms_the_vehicle() -> None:
+    """Found by the campaign (acks delayed from the start): the arm timed out although the
+    vehicle armed; the mission's finish commanded hold and left it armed on the ground."""
+    from t3p_mission.clock import SimClock
+    from t3p_mission.config import config_from_dict
+    from t3p_mission.control import core_from_settings, core_settings
+    from t3p_mission.link.types import FlightMode, Health, LinkState, OffboardState, Telemetry
+    from t3p_mission.mission.runner import Mission
+    from t3p_mission.mission.states import MissionState as S
+
+    armed = [True]
+
+    class GroundLink:
+        link_state = LinkState.CONNECTED
+        offboard_state = OffboardState.INACTIVE
+        event_log: list = []
+        calls: list = []
+
+        def latest(self):
+            return Telemetry(3.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, math.nan, math.nan, math.nan,
+                             0.0, 0.0, FlightMode.HOLD, armed[0], False, Health(),
+                             LinkState.CONNECTED, OffboardState.INACTIVE)
+
+        async def disarm(self) -> None:
+            self.calls.append("disarm")
+            armed[0] = False
+
+        async def hold(self) -> None:
+            self.calls.append("hold")
+
+        async def return_to_launch(self) -> None:
+            self.calls.append("return")
+
+    cfg = config_from_dict({})
+    core = core_from_settings(core_settings(cfg.profile(), cfg.planner.name, dt_s=cfg.dt_s))
+    link = GroundLink()
+    m = Mission(cfg, link, SimClock(), core, observer=None)
+    m.sm.go(0.0, S.PREFLIGHT, "connected")
+    m.sm.go(1.0, S.TAKEOFF, "healthy")
+    m.finish_action = "hold"
+    await m._safe_exit()
+    assert link.calls == ["disarm"] and not armed[0], link.calls
+    assert m.state == S.DONE
+
+
+def test_ack_delay_at_start_classification() -> None:
+    kind = "ack_delay_start"
+    inj = Injection(0, kind, 0, 0.0, 1, {"delay_s": 5.0})
+    base = Observation(
+        injection=inj.to_dict(), d_min_m=15.0, d_max_m=45.0, t_inject_s=0.5,
+        t_flight_end_s=8.0, final_mode="LOITER", final_armed=False, final_in_air=False,
+        modes=(ModeEntry(0.1, "LOITER", "boot"), ModeEntry(3.3, "LOITER", "command")),
+        commands=(CommandEntry(1.2, 400, 1, math.nan, 0), CommandEntry(3.2, 400, 0, math.nan, 0)),
+        summary={"end_reason": "link error: arm failed: TIMEOUT", "error": "arm failed",
+                 "transitions": [{"t_s": 3.2, "from": "takeoff", "to": "finish"},
+                                 {"t_s": 7.0, "from": "finish", "to": "done"}]},
+        recording=RecordingCheck(True, states=((3.2, "takeoff", "finish", ""),
+                                               (7.0, "finish", "done", "")),
+                                 events=((0.5, "fault", "inject: acks"),)))
+    o = classify(base)
+    assert o.ok and o.end_state == "disarmed on the ground" and abs(o.time_to_safe_s - 2.0) < 1e-9
+    bad = classify(replace(base, final_armed=True))
+    assert not bad.ok and any("armed on the ground" in p for p in bad.problems)
+    late = classify(replace(base, commands=(base.commands[0],
+                                            CommandEntry(13.0, 400, 0, math.nan, 0))))
+    assert not late.ok and any("> bound" in p for p in late.problems)
+    flew = classify(replace(base, modes=base.modes + (ModeEntry(4.0, "TAKEOFF", "command"),)))
+    assert not flew.ok and any("took off" in p for p in flew.problems)
