@@ -220,3 +220,16 @@ def test_fly_with_a_missing_config_exits_2(tmp_path: Path, capsys) -> None:
     rc = cli.main(["fly", "--config", str(tmp_path / "none.toml"), "--no-status"])
     err = capsys.readouterr().err
     assert rc == 2 and len(err.strip().splitlines()) == 1, err
+
+
+def test_fly_with_a_bad_config_subprocess(tmp_path: Path) -> None:
+    """Once through a real process: status 2, one line on stderr, no traceback."""
+    import subprocess
+    import sys
+    p = tmp_path / "bad.toml"
+    p.write_bytes(b"[vehicle]\naltitude_m = nan\n")
+    r = subprocess.run([sys.executable, "-m", "t3p_mission", "fly", "--config", str(p),
+                        "--no-status"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert r.stderr.strip().splitlines() == [f"error: {p}: vehicle.altitude_m: must be finite, "
+                                             f"got nan"], r.stderr
