@@ -646,8 +646,15 @@ class SimVehicle:
         mask = msg.type_mask
         pos = None if mask & _IGNORE_POS == _IGNORE_POS else (msg.x, msg.y, msg.z)
         vel = None if mask & _IGNORE_VEL == _IGNORE_VEL else (msg.vx, msg.vy, msg.vz)
-        yaw = None if mask & _IGNORE_YAW else wrap_pi(msg.yaw)
+        yaw = None if mask & _IGNORE_YAW else msg.yaw
         yaw_rate = None if mask & _IGNORE_YAW_RATE else msg.yaw_rate
+        raw = [v for t in (pos, vel) if t is not None for v in t]
+        raw += [v for v in (yaw, yaw_rate) if v is not None]
+        if not all(math.isfinite(v) for v in raw):   # before any math on them
+            log.debug("non-finite setpoint dropped")
+            return
+        if yaw is not None:
+            yaw = wrap_pi(yaw)
         if msg.coordinate_frame in _BODY_FRAMES:
             psi = self._body.yaw_rad
             c, s = math.cos(psi), math.sin(psi)
@@ -707,6 +714,8 @@ class SimVehicle:
         ok, denied = M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_DENIED
         in_air = not self._body.on_ground
         if cmd == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            if not math.isfinite(p[0]):
+                return denied
             if p[0] >= 0.5:
                 if self._armed:
                     return ok
@@ -716,7 +725,7 @@ class SimVehicle:
                 self._landed_at_s = None
                 log.info("vehicle %d armed", self.config.system_id)
                 return ok
-            if in_air and round(p[1]) != _FORCE_DISARM_MAGIC:
+            if in_air and _int_param(p[1]) != _FORCE_DISARM_MAGIC:
                 return denied
             self._armed = False
             log.info("vehicle %d disarmed", self.config.system_id)
@@ -733,9 +742,15 @@ class SimVehicle:
             self._set_mode(Px4Mode.RTL, "command")
             return ok
         if cmd == M.MAV_CMD_DO_SET_MODE:
-            return self._on_set_mode(int(p[1]), int(p[2]))
+            main, sub = _int_param(p[1]), _int_param(p[2])
+            if main is None or sub is None:
+                return denied
+            return self._on_set_mode(main, sub)
         if cmd == M.MAV_CMD_REQUEST_MESSAGE:
-            return ok if self._send_requested(int(p[0])) else M.MAV_RESULT_UNSUPPORTED
+            msg_id = _int_param(p[0])
+            if msg_id is None:
+                return denied
+            return ok if self._send_requested(msg_id) else M.MAV_RESULT_UNSUPPORTED
         if cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._send_autopilot_version()
             return ok
@@ -743,7 +758,9 @@ class SimVehicle:
             self._send_home()
             return ok
         if cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            msg_id, interval_us = int(p[0]), p[1]
+            msg_id, interval_us = _int_param(p[0]), p[1]
+            if msg_id is None or not math.isfinite(interval_us):
+                return denied
             if interval_us > 0:
                 self._intervals_s[msg_id] = interval_us * 1e-6
             else:  # 0 = default, -1 = off: we keep the default rate either way
@@ -965,6 +982,14 @@ def _height_rate(down_m: float, target_down_m: float, lim: AirframeLimits) -> fl
     """Vertical speed (m/s, down) toward a target height, P-controlled and bounded."""
     return clamp(lim.position_gain_1_s * (target_down_m - down_m), -lim.climb_max_m_s,
                  lim.sink_max_m_s)
+
+
+def _int_param(x: float) -> int | None:
+    """A COMMAND_LONG float parameter that carries an integer (a mode, a message id), or
+    None when it cannot be one (NaN, infinite, beyond 32 bits): the command is denied."""
+    if not math.isfinite(x) or abs(x) >= 2**31:
+        return None
+    return int(x)
 
 
 def _param_name(raw: bytes | str) -> str:

@@ -80,23 +80,12 @@ def datagrams(draw) -> bytes:
     return f
 
 
-#: Handler failures already known and pinned by strict xfail tests in test_regressions.py
-#: (simvehicle/vehicle.py is not this suite's to fix): int() of a NaN/inf command
-#: parameter, wrap_pi() of an infinite setpoint yaw. Counted, not failed, so that a
-#: fuzz campaign still reports anything new.
-KNOWN_HANDLER_BUGS = ("cannot convert float NaN to integer",
-                      "cannot convert float infinity to integer", "math domain error")
-
-
 def _new_handler_errors(records) -> list[str]:
     out = []
     for r in records:
         if "error handling" not in r.getMessage():
             continue
         exc = r.exc_info[1] if r.exc_info else None
-        if exc is not None and str(exc) in KNOWN_HANDLER_BUGS:
-            count(B + ": known-bug log records")
-            continue
         out.append(f"{r.getMessage()}: {exc!r}")
     return out
 

@@ -257,10 +257,9 @@ def _sim_vehicle():
     return v, acks, M, M.MAVLink(None, srcSystem=245, srcComponent=190)
 
 
-@pytest.mark.xfail(strict=True, reason="simvehicle/vehicle.py _command_result: int(p[0]) of a "
-                   "NaN/inf parameter raises; the command gets no ack (found by the fuzz profile)")
-# DO_SET_MODE, SET_MESSAGE_INTERVAL, REQUEST_MESSAGE
-@pytest.mark.parametrize("cmd", [176, 511, 512])
+# found by the fuzz profile: int() of a NaN/inf parameter raised in the handler and the
+# command got no ack. DO_SET_MODE, ARM_DISARM, SET_MESSAGE_INTERVAL, REQUEST_MESSAGE
+@pytest.mark.parametrize("cmd", [176, 400, 511, 512])
 @pytest.mark.parametrize("value", [math.nan, math.inf])
 def test_sim_vehicle_acks_a_command_with_nonfinite_parameters(cmd, value, caplog) -> None:
     v, acks, M, mav = _sim_vehicle()
@@ -270,15 +269,15 @@ def test_sim_vehicle_acks_a_command_with_nonfinite_parameters(cmd, value, caplog
     assert [a for a in acks if a.command == cmd]
 
 
-@pytest.mark.xfail(strict=True, reason="simvehicle/vehicle.py _on_setpoint: wrap_pi(msg.yaw) runs "
-                   "before the finite check; math.fmod(inf) raises (found by the fuzz profile)")
 def test_sim_vehicle_drops_a_setpoint_with_an_infinite_yaw(caplog) -> None:
+    """found by the fuzz profile: wrap_pi(inf) ran before the finite check and raised."""
     v, _, M, mav = _sim_vehicle()
     caplog.set_level(logging.ERROR, logger="t3p_mission.simvehicle")
     v.feed(mav.set_position_target_local_ned_encode(
         0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b0000_1001_1100_0111, 0, 0, 0, 1.0, 0, 0, 0, 0, 0,
         math.inf, 0).pack(mav))
     assert "error handling" not in caplog.text
+    assert v.setpoints_received == 0 and v.last_setpoint is None
 
 
 # --- estimator and control core, found by the fuzz profile -----------------------------
