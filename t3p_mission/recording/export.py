@@ -17,15 +17,29 @@ from __future__ import annotations
 import base64
 import csv
 import json
+import logging
 import math
+import re
 from pathlib import Path
 from typing import Any
 
 from t3p_mission.recording.codec import to_jsonable
 from t3p_mission.recording.reader import Recording
 
+log = logging.getLogger(__name__)
+
 #: Channels that are one document each, exported as JSON.
 DOCUMENTS = ("config", "control_settings")
+#: A channel is written only under a name that is a plain file name: a recording is
+#: input from anywhere, and a channel called `../x` or `/abs/path` must not write outside
+#: the export folder.
+_FILE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.-]{0,99}")
+
+
+def file_name_of(channel: str) -> str | None:
+    """The file stem a channel is exported under, or None when its name is not a plain
+    file name (path separators, `..`, a leading dot, other characters)."""
+    return channel if _FILE_NAME.fullmatch(channel) else None
 
 
 def flatten(msg: dict, prefix: str = "") -> dict[str, Any]:
@@ -96,12 +110,18 @@ def export_csv(rec: Recording, folder: str | Path) -> dict[str, Path]:
     d = Path(folder)
     d.mkdir(parents=True, exist_ok=True)
     written: dict[str, Path] = {}
+    skipped = sorted(n for n in rec.channels if file_name_of(n) is None or n == "metadata")
+    for n in skipped:
+        log.warning("channel %r not exported: its name is not a plain file name", n)
     meta = d / "metadata.json"
     meta.write_text(json.dumps({"metadata": rec.metadata, "truncated": rec.truncated,
-                                "source": str(rec.path), "counts": rec.counts()},
+                                "source": str(rec.path), "counts": rec.counts(),
+                                "skipped_channels": skipped},
                                indent=2), encoding="utf-8")
     written["metadata"] = meta
     for name, msgs in rec.channels.items():
+        if name in skipped:
+            continue
         if name in DOCUMENTS:
             p = d / f"{name}.json"
             doc = msgs[0][1] if msgs else None

@@ -352,10 +352,6 @@ def _recording_with_topics(src: Path, dst: Path, topics: list[str]) -> None:
         w.finish()
 
 
-@pytest.mark.xfail(strict=True, reason="recording/export.py names each file after the "
-                   "recorded channel, unchecked: a topic '/../x' or '//abs/path' writes "
-                   "x.csv outside the --csv folder (reported to the lead; the fix is to "
-                   "refuse channel names that are not plain file names)")
 def test_export_writes_only_inside_its_folder(tmp_path: Path) -> None:
     rec = tmp_path / "evil.mcap"
     outside = tmp_path / "elsewhere" / "abs"
@@ -366,3 +362,8 @@ def test_export_writes_only_inside_its_folder(tmp_path: Path) -> None:
     written = sorted(p.relative_to(tmp_path).as_posix() for p in tmp_path.rglob("*.csv"))
     escaped = [p for p in written if not p.startswith("out/csv/")]
     assert not escaped, f"export wrote outside {folder}: {escaped} (exit {proc.returncode})"
+    # the crafted channels are skipped, and said so; the export itself goes on
+    assert proc.returncode == 0, proc.stderr
+    assert "not a plain file name" in proc.stderr, proc.stderr
+    meta = json.loads((folder / "metadata.json").read_text(encoding="utf-8"))
+    assert len(meta["skipped_channels"]) == 2, meta["skipped_channels"]
