@@ -133,6 +133,10 @@ def safety_problems(obs: Observation) -> list[str]:
            and s.up_m < MIN_OFFBOARD_UP_M]
     if low:
         probs.append(f"down to {min(s.up_m for s in low):.1f} m in OFFBOARD after the fault")
+    if not obs.commands and any(m.reason == "command" for m in obs.modes):
+        # the command checks read the vehicle's debug log: without it they would pass
+        # on nothing
+        probs.append("the vehicle obeyed commands but none was observed (command log lost)")
     kind = KINDS.get(obs.kind)
     if kind is not None and obs.t_inject_s is not None and math.isfinite(obs.t_flight_end_s):
         ref = max(obs.t_inject_s, obs.t_end_request_s or -math.inf)

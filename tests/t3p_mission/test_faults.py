@@ -121,7 +121,11 @@ def _obs(kind: str, *, modes: list[tuple[float, str, str]], states: list[tuple[f
              for (a, a_s), b in zip(st[1:], st[:-1])]
     rec_states = tuple((a, b[1], a_s, "") for (a, a_s), b in zip(st[1:], st[:-1]))
     ev = [(T_INJ if not KINDS[kind].at_start else 1.0, "fault", "inject: x"), *events]
+    # the vehicle's command log: a DO_SET_MODE for every commanded mode (main 6 = OFFBOARD)
+    cmds = tuple(CommandEntry(m.t_s, 176, 129, 6 if m.mode == "OFFBOARD" else 4, 0)
+                 for m in me if m.reason == "command")
     return replace(o, t_track_s=T_TRACK, t_inject_s=T_INJ if not KINDS[kind].at_start else 1.0,
+                   commands=cmds,
                    t_clear_s=t_clear, t_end_request_s=t_end_req, t_flight_end_s=t_end,
                    summary={"end_reason": end_reason, "transitions": trans, "error": None},
                    final_mode=final or me[-1].mode, samples=tuple(samples),
@@ -161,6 +165,8 @@ def good(kind: str) -> Observation:
         trans = [{"t_s": 9.06, "from": "takeoff", "to": "finish", "reason": "denied"},
                  {"t_s": 9.2, "from": "finish", "to": "done", "reason": ""}]
         return replace(o, modes=modes, final_mode="LOITER",
+                       commands=(CommandEntry(9.05, 176, 129, 6, 2),
+                                 CommandEntry(9.1, 176, 129, 4, 0)),
                        summary={**o.summary, "transitions": trans},
                        samples=tuple(replace(s, mode=mode_at(replace(o, modes=modes), s.t_s))
                                      for s in o.samples))
@@ -260,6 +266,7 @@ BROKEN = [
      "fault's event"),
     ("pilot_takeover", lambda o: replace(o, t_inject_s=None, not_injected="never tracked"),
      "never injected"),
+    ("loop_stall", lambda o: replace(o, commands=()), "command log lost"),
     ("pilot_takeover", lambda o: replace(o, summary={**o.summary, "error": "link error"}),
      "ended on an error"),
     # commands the vehicle refused change no mode, but were still sent
