@@ -20,6 +20,8 @@ mechanism needs, and each below what would be dangerous):
 - MAVSDK stops re-sending setpoints when the 10 Hz heartbeat no longer says OFFBOARD,
   0.1-0.3 s; the app's next tick (50 ms) sees the mode: bound 2.0 s;
 - the vehicle's position-loss failsafe acts on its next physics step (20 ms): bound 1.0 s;
+- an arm whose ack is late fails after MAVSDK's ~2 s timeout, then the mission disarms
+  (measured 2.0 s): bound 10 s;
 - ride-through faults: the time from the fault's end until the mission is in TRACK with
   the true range back in the band: the detector needs a frame (50 ms), the state
   machine one detection; a target lost for seconds drifts up to ~10 m (it walks at
