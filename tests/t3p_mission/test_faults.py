@@ -592,3 +592,21 @@ def test_ack_delay_at_start_classification() -> None:
     assert not late.ok and any("> bound" in p for p in late.problems)
     flew = classify(replace(base, modes=base.modes + (ModeEntry(4.0, "TAKEOFF", "command"),)))
     assert not flew.ok and any("took off" in p for p in flew.problems)
+
+
+# --- the command line, without flying ----------------------------------------------------
+
+@pytest.mark.parametrize("argv", [["--kinds", "nope"], ["--count", "0"], ["--workers", "0"],
+                                  ["--seed", "-1"]])
+def test_faults_command_bad_input_exits_2(argv, capsys) -> None:
+    from t3p_mission.cli import main
+    assert main(["faults", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+
+
+def test_faults_command_lists_every_kind(capsys) -> None:
+    from t3p_mission.cli import main
+    assert main(["faults", "--list-kinds"]) == 0
+    out = capsys.readouterr().out
+    assert [line.split(":")[0] for line in out.splitlines()] == list(KINDS)
