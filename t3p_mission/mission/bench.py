@@ -26,7 +26,8 @@ def run_mission_bench(duration_s: float = 20.0) -> dict:
     """One simulated flight of `duration_s` seconds of tracking; the figures above."""
     from t3p_mission.mission.flight import FlightSpec, run_flight
 
-    cfg = config_from_dict({"sim": {"heartbeat_hz": 10.0}, "planner": {"name": "lgvf"}})
+    # the configuration's default planner: what `fly` flies
+    cfg = config_from_dict({"sim": {"heartbeat_hz": 10.0}})
     holder: list = []
     with tempfile.TemporaryDirectory(prefix="t3p-bench-") as tmp:
         summary = asyncio.run(run_flight(FlightSpec(
