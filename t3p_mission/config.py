@@ -127,6 +127,11 @@ class TimeoutsSection:
     watchdog_s: float = _f(0.5, lo=0.05, hi=10.0)
     #: no telemetry for this long: the link is lost
     link_loss_s: float = _f(1.5, lo=0.1, hi=30.0)
+    #: in offboard, no vehicle position for this long while the link is up (a GPS or
+    #: estimator failure): stop commanding velocities from an old pose and land (hold
+    #: and return need a position). Longer than link_loss_s: a link loss stops the
+    #: positions too, and must be told apart first
+    position_stale_s: float = _f(2.0, lo=0.2, hi=60.0)
     #: wait for the vehicle to come back after a link loss, then give up
     link_restore_s: float = _f(10.0, lo=0.0, hi=600.0)
 
@@ -278,6 +283,9 @@ def _cross_check(c: MissionConfig) -> None:
                           f"larger than the band's outer edge D_max = {p.d_max_m:g} m")
     if c.timeouts.lost_timeout_s < c.timeouts.coast_s:
         raise ConfigError("timeouts.lost_timeout_s must be at least timeouts.coast_s")
+    if c.timeouts.position_stale_s <= c.timeouts.link_loss_s:
+        raise ConfigError("timeouts.position_stale_s must be longer than timeouts.link_loss_s "
+                          "(a link loss stops positions too)")
     if len(c.camera.mount.offset_frd_m) != 3:
         raise ConfigError("camera.mount.offset_frd_m: needs 3 numbers (forward, right, down)")
     if len(c.camera.dist) not in (0, 4, 5, 8, 12, 14):

@@ -45,6 +45,7 @@ import tempfile
 import time
 import tracemalloc
 import traceback
+from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -374,13 +375,20 @@ def _list_bytes(xs: list) -> int:
     return total
 
 
+def _series_bytes(x) -> int:
+    """Bytes held by one per-period series: a packed array, or a list of floats."""
+    if isinstance(x, array):
+        return sys.getsizeof(x)
+    return _list_bytes(x)
+
+
 def mission_list_bytes(mission) -> dict[str, int]:
     """What the mission's per-period lists hold at the end (bytes): `Traces` (one entry
     per control period, kept for the section-4 metrics) and the latency and setpoint
     interval samples."""
     tr = mission.traces
-    out = {"traces": sum(_list_bytes(getattr(tr, f)) for f in tr.__slots__),
-           "latency_and_intervals": sum(_list_bytes(x) for x in (
+    out = {"traces": sum(_series_bytes(getattr(tr, f)) for f in tr.__slots__),
+           "latency_and_intervals": sum(_series_bytes(x) for x in (
                mission.latency_delivered_ms, mission.latency_exposure_ms,
                mission.setpoint_intervals_s))}
     out["periods"] = len(tr.t_s)

@@ -38,6 +38,7 @@ import logging
 import math
 import statistics
 import time
+from array import array
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -102,19 +103,25 @@ class Capture:
     image: object = None
 
 
+def _floats() -> array:
+    return array("d")
+
+
 @dataclass(slots=True)
 class Traces:
-    """Per-control-period samples for the section-4 metrics."""
+    """Per-control-period samples for the section-4 metrics, as packed C doubles (8 B a
+    sample; a list of floats costs about 40 B): 9 columns at 20 Hz are 5 MB an hour. As
+    lists, these and the latency lists held 4.7 MB after the 10-minute soak flight."""
 
-    t_s: list = field(default_factory=list)
-    uav_e: list = field(default_factory=list)
-    uav_n: list = field(default_factory=list)
-    uav_h: list = field(default_factory=list)
-    tgt_e: list = field(default_factory=list)
-    tgt_n: list = field(default_factory=list)
-    u: list = field(default_factory=list)
-    xt: list = field(default_factory=list)
-    step_ns: list = field(default_factory=list)
+    t_s: array = field(default_factory=_floats)
+    uav_e: array = field(default_factory=_floats)
+    uav_n: array = field(default_factory=_floats)
+    uav_h: array = field(default_factory=_floats)
+    tgt_e: array = field(default_factory=_floats)
+    tgt_n: array = field(default_factory=_floats)
+    u: array = field(default_factory=_floats)
+    xt: array = field(default_factory=_floats)
+    step_ns: array = field(default_factory=lambda: array("q"))
 
 
 @dataclass(frozen=True, slots=True)
@@ -193,9 +200,9 @@ class Mission:
         self.detections = 0
         self.frames = 0
         self.measurements_used = 0
-        self.latency_delivered_ms: list[float] = []
-        self.latency_exposure_ms: list[float] = []
-        self.setpoint_intervals_s: list[float] = []
+        self.latency_delivered_ms: array = _floats()
+        self.latency_exposure_ms: array = _floats()
+        self.setpoint_intervals_s: array = _floats()
         self._last_send = math.nan
         self.setpoints_sent = 0
         self.gimbal_commands = 0
@@ -614,6 +621,17 @@ class Mission:
                 raise FlightOver("hold", "setpoint watchdog")
             self.sm.go(t, S.FINISH, f"offboard ended ({ob.value})")
             raise FlightOver("hold", f"offboard ended ({ob.value})")
+        # --- a position that stopped coming while the rest flows (the link drops bad
+        # values and keeps the last good one): never steer from an old pose
+        # (a link loss stops positions too: it is LINK_LOST above by then, since
+        # position_stale_s > link_loss_s)
+        if self._offboard_started:
+            age = tel.position_age_s(t)
+            if age > self.config.timeouts.position_stale_s:
+                what = "never" if math.isinf(age) else f"for {age:.1f} s"
+                self._event("position", f"no vehicle position {what}")
+                self.sm.go(t, S.FINISH, f"no vehicle position {what}: land")
+                raise FlightOver("land", "position lost")
 
         uav = self._uav_state(tel)
         if uav is None:
@@ -742,6 +760,8 @@ class Mission:
         env = self.envelope
         e, n, u = tel.position_hpcs
         if not all(math.isfinite(v) for v in (e, n, u)):
+            # no position is not "inside": the link keeps only finite positions, and an
+            # old or missing one ends the flight in _tick (position_stale_s)
             return ""
         d = math.hypot(e, n)
         if d > env.geofence_radius_m:

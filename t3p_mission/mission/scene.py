@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import threading
+from array import array
 from collections.abc import Callable
 
 from planner.geometry import wrap_pi
@@ -112,7 +113,7 @@ class SceneCamera:
         self._handed_seq = -1
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self.render_s: list[float] = []
+        self.render_s: array = array("d")   # packed doubles: 8 B a frame
         #: triggered: expose when `trigger()` is called (a camera's trigger input) instead
         #: of on the fps schedule
         self.triggered = triggered

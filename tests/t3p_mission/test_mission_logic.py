@@ -237,3 +237,61 @@ def test_lost_target_timing() -> None:
     assert [s[1] for s in seq] == ["track", "coast", "loiter", "finish"], seq
     assert seq[1][0] == pytest.approx(11.05) and seq[2][0] == pytest.approx(13.05)
     assert seq[3][0] == pytest.approx(18.05) and seq[3][2] == "return"
+
+
+# --- a position that stops coming ------------------------------------------------------
+
+class _LinkWith:
+    """Just what `Mission._tick` reads of a link: the last snapshot, the offboard state."""
+
+    def __init__(self, tel: Telemetry) -> None:
+        self.tel = tel
+        self.offboard_state = OffboardState.ACTIVE
+
+    def latest(self) -> Telemetry:
+        return self.tel
+
+
+def _tel_at(t_s: float, position_t_s: float) -> Telemetry:
+    from dataclasses import replace
+    return replace(_tel(t_s=t_s), position_t_s=position_t_s)
+
+
+@pytest.mark.parametrize("age_s,lands", [(0.0, False), (1.0, False), (1.9, False),
+                                          (2.1, True), (30.0, True), (math.inf, True)])
+def test_stale_position_in_offboard_lands(age_s: float, lands: bool) -> None:
+    """The link keeps the last good position when positions stop (GPS lost) while the
+    rest of the telemetry flows: past timeouts.position_stale_s (2 s) the mission stops
+    steering from it and lands; before that it flies on."""
+    m = _mission()
+    t = 100.0
+    m.link = _LinkWith(_tel_at(t, t - age_s))
+    m._offboard_started = True
+    m._flight_t0 = 0.0
+    m._last_used_t = t
+    m.sm.state = S.TRACK
+    if lands:
+        with pytest.raises(FlightOver) as ei:
+            m._tick(t)
+        assert ei.value.action == "land" and ei.value.reason == "position lost"
+        assert m.state == S.FINISH
+        assert "no vehicle position" in m.sm.history[-1].reason
+    else:
+        m._tick(t)
+        assert m.state == S.TRACK and m._sp_pending is not None, (age_s, m.state)
+
+
+def test_stale_position_before_offboard_is_not_checked() -> None:
+    # on the ground and in the climb the vehicle flies itself: nothing to steer
+    m = _mission()
+    m.link = _LinkWith(_tel_at(100.0, math.nan))
+    m.sm.state = S.TAKEOFF
+    m._tick(100.0)
+    assert m.state == S.TAKEOFF
+
+
+def test_position_stale_must_outlast_a_link_loss() -> None:
+    from t3p_mission.config import ConfigError
+    with pytest.raises(ConfigError, match="position_stale_s must be longer"):
+        config_from_dict({"timeouts": {"link_loss_s": 2.0, "position_stale_s": 2.0}})
+    assert config_from_dict({}).timeouts.position_stale_s > config_from_dict({}).timeouts.link_loss_s
