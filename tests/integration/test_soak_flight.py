@@ -85,17 +85,11 @@ async def test_ten_minute_flight_soak(tmp_path: Path) -> None:
     assert r["tracked_s"] >= 0.95 * 600.0, describe(r)
     assert mem["samples"] >= 60, describe(r)
     assert r["in_band_frac"] >= 0.9, describe(r)
-    # what Python holds more at the end is the mission's per-period lists: about 13
-    # allocator blocks a control period (runner.Traces' 9 floats, 3 latency and interval
-    # samples, the scene's render time), nothing else piles up
+    # the mission's per-period samples are packed doubles in arrays (as lists they were
+    # 13 allocator blocks a period, 4.7 MB after 10 minutes): no Python object may pile
+    # up once a control period (measured: 1 818 blocks in 12 000 periods)
     periods = mem["mission_lists_mb"]["periods"]
-    assert mem["blocks_growth"] < 16 * periods, describe(r)
+    assert mem["blocks_growth"] < periods, describe(r)
     assert mem["rss_growth_besides_mission_lists_mb"] < GROWTH_LIMIT_MB, describe(r)
-    if mem["rss_growth_mb"] >= GROWTH_LIMIT_MB:
-        # measured 11.5 MB: 4.4 MB of warm-up in the first 40 s of TRACK, then 0.65 MB a
-        # minute, 4.7 MB of it the mission's own lists (t3p_mission/mission/runner.py,
-        # not this soak's to change): the target is missed, visibly, until they go
-        pytest.xfail(f"RSS growth {mem['rss_growth_mb']:.2f} MB >= {GROWTH_LIMIT_MB:g} MB, "
-                     f"{mem['mission_lists_growth_mb']:.2f} MB of it the mission's per-period "
-                     f"lists ({periods} periods)")
+    assert mem["rss_growth_mb"] < GROWTH_LIMIT_MB, describe(r)
     assert r["passed"], describe(r)
