@@ -363,7 +363,7 @@ class Mission:
                 self.sm.go(self.clock.now(), S.PILOT,
                            f"the vehicle left the takeoff ({tel.flight_mode.value}): "
                            "t3p stops commanding")
-                raise FlightOver("none", _hands_off_reason(tel.flight_mode))
+                raise FlightOver("none", _hands_off_reason(tel.flight_mode, "the takeoff"))
         tel = self.link.latest()
         if tel is not None:
             e, n, _ = tel.position_hpcs
@@ -612,7 +612,7 @@ class Mission:
             if ob == OffboardState.LEFT_BY_VEHICLE:
                 self.sm.go(t, S.PILOT, f"the vehicle left offboard ({tel.flight_mode.value}): "
                                        "t3p stops commanding")
-                raise FlightOver("none", _hands_off_reason(tel.flight_mode))
+                raise FlightOver("none", _hands_off_reason(tel.flight_mode, "offboard"))
             if ob == OffboardState.LINK_LOST:
                 self.sm.go(t, S.LINK_LOST, "link lost in flight: the vehicle's failsafe acts")
                 raise FlightOver("link_lost", "link lost")
@@ -1020,12 +1020,13 @@ _PILOT_MODES = frozenset({FlightMode.MANUAL, FlightMode.ALTCTL, FlightMode.POSCT
                           FlightMode.ACRO, FlightMode.STABILIZED, FlightMode.RATTITUDE})
 
 
-def _hands_off_reason(mode: FlightMode) -> str:
-    """The end reason when the vehicle leaves the app's control: a pilot's mode, or
-    another one (a failsafe's, a ground station's), said as it is."""
+def _hands_off_reason(mode: FlightMode, left: str) -> str:
+    """The end reason when the vehicle leaves the app's control (`left`: "offboard",
+    "the takeoff"): a pilot's mode, or another one (a failsafe's, a ground station's),
+    said as it is."""
     if mode in _PILOT_MODES:
         return "pilot took over"
-    return f"the vehicle left offboard ({mode.value}): a failsafe or a ground station"
+    return f"the vehicle left {left} for {mode.value}: a failsafe or a ground station"
 
 
 def _pct(xs: list[float], q: float, scale: float = 1.0) -> float:

@@ -295,3 +295,12 @@ def test_position_stale_must_outlast_a_link_loss() -> None:
     with pytest.raises(ConfigError, match="position_stale_s must be longer"):
         config_from_dict({"timeouts": {"link_loss_s": 2.0, "position_stale_s": 2.0}})
     assert config_from_dict({}).timeouts.position_stale_s > config_from_dict({}).timeouts.link_loss_s
+
+
+@pytest.mark.parametrize("mode,want", [
+    (FlightMode.POSCTL, "pilot took over"), (FlightMode.MANUAL, "pilot took over"),
+    (FlightMode.LAND, "the vehicle left offboard for LAND: a failsafe or a ground station"),
+    (FlightMode.HOLD, "the vehicle left offboard for HOLD: a failsafe or a ground station")])
+def test_hands_off_reason_names_who_took_the_vehicle(mode, want) -> None:
+    from t3p_mission.mission.runner import _hands_off_reason
+    assert _hands_off_reason(mode, "offboard") == want
