@@ -82,6 +82,18 @@ T = TypeVar("T")
 
 #: Monitor period (s): link-loss and offboard checks run at 20 Hz.
 _MONITOR_S = 0.05
+#: How long close() waits for MAVSDK calls still running (s): MAVSDK's own command
+#: timeout and retries end every call within about 3 s while the instance lives.
+_CLOSE_WAIT_S = 10.0
+
+
+def _collect_late(fut: asyncio.Future) -> None:
+    """Retrieve the result of a MAVSDK call nobody awaits any more (its caller timed out
+    or was cancelled), so that asyncio does not report it as never retrieved."""
+    if not fut.cancelled() and fut.exception() is not None:
+        log.debug("a MAVSDK call ended after its caller stopped waiting: %r", fut.exception())
+
+
 #: MAVSDK gives up re-sending setpoints when the heartbeat does not show OFFBOARD within
 #: 3 s of start; if we have not seen OFFBOARD by then, offboard did not really start.
 _OFFBOARD_CONFIRM_S = 3.0
@@ -158,6 +170,11 @@ class MavsdkLink:
         self._action: ActionAsync | None = None
         self._offboard: OffboardAsync | None = None
         self._runner: asyncio.Task[None] | None = None
+        #: MAVSDK calls still running in its executor threads: a call the app stopped
+        #: waiting for (its own timeout, or a caller's) goes on until MAVSDK answers, and
+        #: must not outlive MAVSDK itself (destroyed under it, it never returns and the
+        #: process cannot exit; found by the fault campaign, acks delayed)
+        self._inflight: set[asyncio.Future] = set()
         self._loop: asyncio.AbstractEventLoop | None = None
         self.system_id: int | None = None
         self.url: str | None = None
@@ -504,11 +521,19 @@ class MavsdkLink:
             raise NotConnectedError("the link is not connected")
 
     async def _call(self, what: str, aw: Awaitable[T], offboard: bool = False) -> T:
-        try:
-            return await asyncio.wait_for(aw, self.command_timeout_s)
-        except TimeoutError:
+        # the MAVSDK call runs on in its thread whatever happens here: it is tracked
+        # (close waits for it) and never cancelled, and its late result is collected
+        fut = asyncio.ensure_future(aw)
+        self._inflight.add(fut)
+        fut.add_done_callback(self._inflight.discard)
+        fut.add_done_callback(_collect_late)
+        # (a caller that is cancelled here leaves the call running and tracked)
+        done, _ = await asyncio.wait({fut}, timeout=self.command_timeout_s)
+        if not done:
             raise CommandTimeoutError(what, "TIMEOUT",
-                                      f"no answer in {self.command_timeout_s:g} s") from None
+                                      f"no answer in {self.command_timeout_s:g} s")
+        try:
+            return fut.result()
         except MavsdkError as exc:
             raise _translate(what, exc, offboard) from exc
 
@@ -722,6 +747,15 @@ class MavsdkLink:
 
     async def _teardown(self) -> None:
         self._watchdog.stop()
+        pending = {f for f in self._inflight if not f.done()}
+        if pending:
+            # MAVSDK answers every command within its own timeouts (about 3 s) while it
+            # lives: let the calls the app gave up on finish before destroying it
+            log.info("close: waiting for %d MAVSDK call(s) still running", len(pending))
+            _done, late = await asyncio.wait(pending, timeout=_CLOSE_WAIT_S)
+            if late:
+                log.error("close: %d MAVSDK call(s) did not return in %g s",
+                          len(late), _CLOSE_WAIT_S)
         runner, self._runner = self._runner, None
         if runner is not None:
             runner.cancel()

@@ -923,7 +923,7 @@ class Mission:
                 if link.link_state.name == "CONNECTED":
                     await asyncio.wait_for(link.hold(), 2.0)
             except (LinkError, asyncio.TimeoutError) as exc2:
-                log.error("hold failed too: %s", exc2)
+                log.error("hold failed too: %s", exc2 or "no answer in 2 s")
         finally:
             self._drain_link_events()
             tel = link.latest()
