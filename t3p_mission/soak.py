@@ -45,7 +45,6 @@ import tempfile
 import time
 import tracemalloc
 import traceback
-from array import array
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -364,31 +363,13 @@ class _ErrorLog(logging.Handler):
                 self.messages.append(f"{record.name}: {record.msg!r}")
 
 
-def _list_bytes(xs: list) -> int:
-    """Bytes held by a list of numbers: the list plus each distinct element."""
-    seen: set[int] = set()
-    total = sys.getsizeof(xs)
-    for x in xs:
-        if id(x) not in seen:
-            seen.add(id(x))
-            total += sys.getsizeof(x)
-    return total
-
-
-def _series_bytes(x) -> int:
-    """Bytes held by one per-period series: a packed array, or a list of floats."""
-    if isinstance(x, array):
-        return sys.getsizeof(x)
-    return _list_bytes(x)
-
-
 def mission_list_bytes(mission) -> dict[str, int]:
-    """What the mission's per-period lists hold at the end (bytes): `Traces` (one entry
+    """What the mission's per-period series hold at the end (bytes): `Traces` (one entry
     per control period, kept for the section-4 metrics) and the latency and setpoint
-    interval samples."""
+    interval samples, all packed arrays (`sys.getsizeof` counts their buffers)."""
     tr = mission.traces
-    out = {"traces": sum(_series_bytes(getattr(tr, f)) for f in tr.__slots__),
-           "latency_and_intervals": sum(_series_bytes(x) for x in (
+    out = {"traces": sum(sys.getsizeof(getattr(tr, f)) for f in tr.__slots__),
+           "latency_and_intervals": sum(sys.getsizeof(x) for x in (
                mission.latency_delivered_ms, mission.latency_exposure_ms,
                mission.setpoint_intervals_s))}
     out["periods"] = len(tr.t_s)

@@ -72,11 +72,12 @@ _SWEEP_DEG_S = 15.0
 _LOITER_GAIN_1_S = 0.5
 #: Telemetry kept for the camera's pose lookup (s).
 _POSE_HISTORY_S = 3.0
-#: Modes that end a takeoff for the app: a pilot's (manual, altitude, position) or a
-#: failsafe's (land, return). Hold is not among them: PX4 holds when the takeoff is done.
-_TAKEN_OVER_MODES = frozenset({
-    FlightMode.POSCTL, FlightMode.ALTCTL, FlightMode.MANUAL, FlightMode.STABILIZED,
-    FlightMode.ACRO, FlightMode.RATTITUDE, FlightMode.LAND, FlightMode.RETURN_TO_LAUNCH})
+#: Modes only a pilot selects (a failsafe picks HOLD, LAND or RETURN_TO_LAUNCH).
+_PILOT_MODES = frozenset({FlightMode.MANUAL, FlightMode.ALTCTL, FlightMode.POSCTL,
+                          FlightMode.ACRO, FlightMode.STABILIZED, FlightMode.RATTITUDE})
+#: Modes that end a takeoff for the app: a pilot's or a failsafe's (land, return). Hold
+#: is not among them: PX4 holds when the takeoff is done.
+_TAKEN_OVER_MODES = _PILOT_MODES | {FlightMode.LAND, FlightMode.RETURN_TO_LAUNCH}
 #: Keep at most this many latency/interval samples (a 2 h flight at 20 Hz).
 _MAX_SAMPLES = 150_000
 
@@ -325,7 +326,7 @@ class Mission:
             if not task.done():
                 task.cancel()
                 await asyncio.gather(task, return_exceptions=True)
-        if task.cancelled() or self.stop_reason is not None and not task.done():
+        if task.cancelled():            # the stop came first (the task is done by now)
             raise FlightOver(self.config.mission.on_interrupt, self.stop_reason or "stopped")
         if self.stop_reason is not None and task.exception() is None:
             raise FlightOver(self.config.mission.on_interrupt, self.stop_reason)
@@ -574,8 +575,7 @@ class Mission:
         xs = getattr(self.camera, "render_s", None)
         if not xs or len(xs) < 5:
             return 0.05
-        tail = sorted(xs[-100:])
-        return tail[min(len(tail) - 1, int(0.95 * len(tail)))]
+        return _p95(xs[-100:])
 
     def _lead_s(self, dt: float) -> float:
         """How long before a control tick a frame is taken: the p95 time from a frame's
@@ -583,9 +583,7 @@ class Mission:
         a period."""
         if len(self._pipeline_s) < 5:
             return 0.5 * dt
-        xs = sorted(self._pipeline_s)
-        p95 = xs[min(len(xs) - 1, int(0.95 * len(xs)))]
-        return min(0.9 * dt, p95 + 0.003)
+        return min(0.9 * dt, _p95(self._pipeline_s) + 0.003)
 
     # --- control ---------------------------------------------------------------------
 
@@ -1015,11 +1013,6 @@ class Mission:
         }
 
 
-#: Modes only a pilot selects (a failsafe picks HOLD, LAND or RETURN_TO_LAUNCH).
-_PILOT_MODES = frozenset({FlightMode.MANUAL, FlightMode.ALTCTL, FlightMode.POSCTL,
-                          FlightMode.ACRO, FlightMode.STABILIZED, FlightMode.RATTITUDE})
-
-
 def _hands_off_reason(mode: FlightMode, left: str) -> str:
     """The end reason when the vehicle leaves the app's control (`left`: "offboard",
     "the takeoff"): a pilot's mode, or another one (a failsafe's, a ground station's),
@@ -1027,6 +1020,12 @@ def _hands_off_reason(mode: FlightMode, left: str) -> str:
     if mode in _PILOT_MODES:
         return "pilot took over"
     return f"the vehicle left {left} for {mode.value}: a failsafe or a ground station"
+
+
+def _p95(xs) -> float:
+    """The 95th percentile by nearest rank (no interpolation) of a non-empty series."""
+    s = sorted(xs)
+    return s[min(len(s) - 1, int(0.95 * len(s)))]
 
 
 def _pct(xs: list[float], q: float, scale: float = 1.0) -> float:
