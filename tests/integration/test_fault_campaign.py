@@ -13,7 +13,7 @@ detector fault back to tracking in band; each
 several times what the mechanism needs, for a loaded 2-core machine).
 
 CI flies once each kind that no other test flies for real (`CI_KINDS`: the test suite
-must stay under 15 minutes on 2 cores); `--runslow` flies every kind once, twice and 6
+must stay under 15 minutes on 2 cores), and four fixed-wing kinds (`FW_CI_KINDS`); `--runslow` flies every kind once, twice and 6
 times with another seed. The pilot takeover and
 the GPS loss come either while tracking or in the climb (the takeoff), as the vehicle
 passes a seeded height; the climb cases are also held by the mission's own tests
@@ -47,10 +47,17 @@ CI_KINDS = ("link_loss_climb", "link_loss_finish", "offboard_loss_posctl", "para
             "garbage_frames", "compound")
 
 
+#: The fixed-wing kinds CI flies (the fixed wing's own ways out: an offboard loss that
+#: PX4 ends in Position mode, flying straight on, a pilot's switch, a GPS loss, a pilot
+#: flying Position mode after the failsafe); `faults --profile fixedwing` flies them all.
+FW_CI_KINDS = ("link_loss_5s", "pilot_takeover", "gps_loss", "offboard_loss_posctl")
+
+
 def _campaign(seed: int, count: int, tmp_path: Path, *, both_phases: bool = True,
-              kinds: tuple[str, ...] | None = None) -> None:
-    schedule = make_schedule(seed, count, list(kinds) if kinds else None)
+              kinds: tuple[str, ...] | None = None, profile: str = "multicopter") -> None:
+    schedule = make_schedule(seed, count, list(kinds) if kinds else None, profile)
     assert {i.kind for i in schedule} == set(kinds or KINDS), "every kind must be flown"
+    assert {i.profile for i in schedule} == {profile}
     phases = {(i.kind, KINDS[i.kind].phase(i.params)) for i in schedule}
     for k in ("pilot_takeover", "gps_loss") if both_phases else ():
         assert {(k, "climb"), (k, "track")} <= phases, f"{k} in both phases"
@@ -72,6 +79,12 @@ def _campaign(seed: int, count: int, tmp_path: Path, *, both_phases: bool = True
 def test_fault_campaign_ci_kinds_once(tmp_path: Path) -> None:
     assert set(CI_KINDS) <= set(KINDS)
     _campaign(CI_SEED, len(CI_KINDS), tmp_path, both_phases=False, kinds=CI_KINDS)
+
+
+@pytest.mark.timeout(600)
+def test_fault_campaign_fixedwing_ci_kinds_once(tmp_path: Path) -> None:
+    _campaign(CI_SEED, len(FW_CI_KINDS), tmp_path, both_phases=False, kinds=FW_CI_KINDS,
+              profile="fixedwing")
 
 
 @pytest.mark.slow
