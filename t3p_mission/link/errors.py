@@ -59,6 +59,10 @@ class CommandDeniedError(CommandError):
 class CommandTimeoutError(CommandError):
     """The vehicle did not acknowledge the command in time."""
 
+    #: True when the link's own deadline passed with the call still running in MAVSDK
+    #: (False: MAVSDK gave up after its own re-sends, the call is over)
+    call_running: bool = False
+
 
 class OffboardDeniedError(CommandDeniedError):
     """The vehicle refused to enter offboard mode."""

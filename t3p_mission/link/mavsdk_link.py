@@ -22,6 +22,10 @@ What it adds to MAVSDK:
   (PX4 checks for a setpoint within COM_OF_LOSS_T), a switch PX4 answers
   TEMPORARILY_REJECTED retried `offboard_retries` times (MAVSDK reports DENIED and
   TEMPORARILY_REJECTED alike; the link reads the COMMAND_ACK itself);
+- arm and takeoff tried again on a lossy radio: when MAVSDK gives up with TIMEOUT
+  after its own re-sends (both the command and its answer can be lost), the link asks
+  the telemetry whether the command took effect (armed; the TAKEOFF mode or the climb)
+  and otherwise sends it again, `command_retries` times;
 - a link loss silences MAVSDK's re-sending of the last setpoint without a mode command
   (the offboard plugin is replaced): PX4's offboard-loss fallback clears when setpoints
   come back, so a stale setpoint re-sent after the link returns would pull the vehicle
@@ -227,7 +231,7 @@ class MavsdkLink:
                  link_loss_s: float = 1.5, command_timeout_s: float = 8.0,
                  rates: TelemetryRates | None = TelemetryRates(),
                  offboard_prestream_s: float = 1.0, offboard_retries: int = 3,
-                 offboard_retry_s: float = 0.5) -> None:
+                 offboard_retry_s: float = 0.5, command_retries: int = 3) -> None:
         for name, v in (("watchdog_s", watchdog_s), ("link_loss_s", link_loss_s),
                         ("command_timeout_s", command_timeout_s),
                         ("offboard_retry_s", offboard_retry_s)):
@@ -239,6 +243,8 @@ class MavsdkLink:
                               f"{offboard_prestream_s}")
         if not 0 <= offboard_retries <= 20:
             raise ConfigError(f"offboard_retries must be 0..20, got {offboard_retries}")
+        if not 0 <= command_retries <= 20:
+            raise ConfigError(f"command_retries must be 0..20, got {command_retries}")
         self._clock = clock or WallClock()
         self.watchdog_s = watchdog_s
         self.link_loss_s = link_loss_s
@@ -247,6 +253,8 @@ class MavsdkLink:
         self.rates = rates
         self.offboard_prestream_s = offboard_prestream_s
         self.offboard_retries = offboard_retries
+        #: how many times arm and takeoff are sent again after MAVSDK's TIMEOUT
+        self.command_retries = command_retries
         self.offboard_retry_s = offboard_retry_s
         self._mavsdk: Mavsdk | None = None
         self._system: Any = None
@@ -934,16 +942,54 @@ class MavsdkLink:
         # (a caller that is cancelled here leaves the call running and tracked)
         done, _ = await asyncio.wait({fut}, timeout=self.command_timeout_s)
         if not done:
-            raise CommandTimeoutError(what, "TIMEOUT",
+            err = CommandTimeoutError(what, "TIMEOUT",
                                       f"no answer in {self.command_timeout_s:g} s")
+            err.call_running = True
+            raise err
         try:
             return fut.result()
         except MavsdkError as exc:
             raise _translate(what, exc, offboard) from exc
 
+    async def _call_again(self, what: str, make: Callable[[], Awaitable[Any]],
+                          took_effect: Callable[[], bool]) -> None:
+        """`_call(what, make())`, sent again after MAVSDK's own TIMEOUT unless the
+        telemetry shows `took_effect()` (the command arrived, its answer was lost):
+        `command_retries` times, then the last timeout is raised, saying how many tries.
+        A call still running past the link's deadline is not doubled: that raises."""
+        tries = self.command_retries + 1
+        for attempt in range(1, tries + 1):
+            try:
+                await self._call(what, make())
+                return
+            except CommandTimeoutError as exc:
+                if took_effect():
+                    log.info("%s: no answer, but the vehicle shows it done (try %d)",
+                             what, attempt)
+                    return
+                if exc.call_running or attempt == tries:
+                    if attempt > 1:
+                        raise CommandTimeoutError(
+                            what, "TIMEOUT", f"no answer to {attempt} tries") from exc
+                    raise
+                log.warning("%s: no answer (try %d of %d), sending it again", what,
+                            attempt, tries)
+
+    def _armed_now(self) -> bool:
+        return self._armed
+
+    def _taking_off(self) -> bool:
+        """The takeoff arrived: PX4 is in TAKEOFF (or already climbed out and holds)."""
+        tel = self._latest
+        return tel is not None and tel.armed and (
+            tel.flight_mode == FlightMode.TAKEOFF
+            or (tel.in_air and tel.flight_mode == FlightMode.HOLD))
+
     async def arm(self) -> None:
         self._require()
-        await self._call("arm", self._action.arm())  # type: ignore[union-attr]
+        act = self._action
+        assert act is not None
+        await self._call_again("arm", act.arm, self._armed_now)
 
     async def disarm(self) -> None:
         self._require()
@@ -956,8 +1002,11 @@ class MavsdkLink:
             raise ConfigError(f"takeoff altitude must be finite and > 0 m, got {altitude_m}")
         act = self._action
         assert act is not None
-        await self._call("set takeoff altitude", act.set_takeoff_altitude(float(altitude_m)))
-        await self._call("takeoff", act.takeoff())
+        alt = float(altitude_m)
+        # a parameter set: sending it again is harmless
+        await self._call_again("set takeoff altitude",
+                               lambda: act.set_takeoff_altitude(alt), lambda: False)
+        await self._call_again("takeoff", act.takeoff, self._taking_off)
 
     async def hold(self) -> None:
         self._require()

@@ -43,7 +43,8 @@ reach it; a non-loopback address only when `host` is one. It answers whoever tal
 It runs as one asyncio task (`async with SimVehicle(cfg) as v:`, or `await v.run()`), so
 tests inject faults at run time by plain method calls: `drop_link(s)`, `drop_uplink(s)`,
 `set_loss()`,
-`set_deny_offboard()`, `reject_offboard(n)`, `set_ack_delay()`, `set_gps_lost()`,
+`set_deny_offboard()`, `reject_offboard(n)`, `lose_commands(id, n)`, `set_ack_delay()`,
+`set_gps_lost()`,
 `set_rc_present()`, `set_param()`, `ekf_reset()`, `pilot_takeover()`. The physics uses the
 injected clock; MAVSDK's own timers run on the wall clock, so a flight through MAVSDK
 needs the wall clock here too.
@@ -470,6 +471,9 @@ class SimVehicle:
         self._seq = itertools.count()
         self.target_motion: TargetMotion = target or stationary_target()
         self.faults = config.faults
+        #: lose_commands(): command id -> how many more to lose; how many were lost
+        self._commands_to_lose: dict[int, int] = {}
+        self.commands_lost = 0
         self.setpoint_listener: Callable[[SetpointRecord], None] | None = None
         #: Sees every outgoing datagram (tests decode acks and telemetry from it).
         self.tap: Callable[[bytes], None] | None = None
@@ -646,6 +650,13 @@ class SimVehicle:
     def reject_offboard(self, times: int) -> None:
         """Answer the next `times` offboard switches TEMPORARILY_REJECTED."""
         self._offboard_rejections = max(0, int(times))
+
+    def lose_commands(self, command_id: int, times: int) -> None:
+        """Lose the next `times` COMMAND_LONG/COMMAND_INT with `command_id` on the way
+        in (no effect, no answer), as a lossy radio may: MAVSDK re-sends a command 3 times
+        before it reports TIMEOUT, so more than 4 outlast one call."""
+        self._commands_to_lose[int(command_id)] = max(0, int(times))
+        log.info("fault: the next %d commands %d lost", times, command_id)
 
     def set_ack_delay(self, delay_s: float) -> None:
         self.faults = replace(self.faults, ack_delay_s=delay_s)
@@ -1336,6 +1347,11 @@ class SimVehicle:
 
     def _on_command(self, msg: M.MAVLink_message) -> None:
         cmd = msg.command
+        if self._commands_to_lose.get(cmd, 0) > 0:
+            self._commands_to_lose[cmd] -= 1
+            self.commands_lost += 1
+            log.info("vehicle %d command %d lost (fault)", self.config.system_id, cmd)
+            return
         if msg.get_type() == "COMMAND_INT":
             # COMMAND_INT carries x, y as degrees·1e7 and z as a float
             p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x * 1e-7, msg.y * 1e-7,

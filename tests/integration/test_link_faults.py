@@ -206,11 +206,42 @@ async def test_delayed_acks(vehicle_and_link) -> None:
     vehicle.set_ack_delay(20.0)  # never answered in time: a clear timeout
     t0 = time.monotonic()
     with pytest.raises(CommandTimeoutError):
-        await link.takeoff(3.0)
+        await link.land()           # on the ground: nothing in the telemetry says "done"
     assert time.monotonic() - t0 < 7.0
+    # the takeoff's answer is lost too, but the vehicle is seen taking off: not an error
+    await link.takeoff(3.0)
     vehicle.set_ack_delay(0.0)
     await link.wait_for(lambda t: t.in_air, 5.0, "in air (the command itself arrived)")
     await land_and_disarm(link)
+
+
+@pytest.mark.timeout(60)
+async def test_takeoff_and_arm_sent_again_on_a_lossy_radio(vehicle_and_link) -> None:
+    """MAVSDK sends a command 4 times before TIMEOUT; 6 lost arms and 6 lost takeoffs
+    outlast one call each, and the link's retries fly (issue 14's lost injection)."""
+    from pymavlink.dialects.v20 import common as M
+    vehicle, link = vehicle_and_link
+    vehicle.lose_commands(M.MAV_CMD_COMPONENT_ARM_DISARM, 6)
+    vehicle.lose_commands(M.MAV_CMD_NAV_TAKEOFF, 6)
+    await take_off(link)
+    assert vehicle.commands_lost == 12
+    await land_and_disarm(link)
+
+
+@pytest.mark.timeout(60)
+async def test_takeoff_lost_every_time_is_a_bounded_timeout(vehicle_and_link) -> None:
+    from pymavlink.dialects.v20 import common as M
+    vehicle, link = vehicle_and_link
+    link.command_retries = 2
+    await link.arm()
+    vehicle.lose_commands(M.MAV_CMD_NAV_TAKEOFF, 1000)
+    t0 = time.monotonic()
+    with pytest.raises(CommandTimeoutError, match="no answer to 3 tries"):
+        await link.takeoff(3.0)
+    assert time.monotonic() - t0 < 3 * link.command_timeout_s
+    assert 9 <= vehicle.commands_lost <= 16   # 3 calls of MAVSDK's 4 sends
+    assert not link.latest().in_air
+    await link.disarm()
 
 
 @pytest.mark.timeout(60)

@@ -82,3 +82,44 @@ async def test_a_late_failure_is_collected_not_reported(caplog) -> None:
     gc.collect()
     await asyncio.sleep(0)
     assert not handled, handled          # no "exception was never retrieved"
+
+
+async def test_a_command_is_sent_again_after_mavsdk_gives_up_unless_it_took_effect() -> None:
+    """Issue 14: on a lossy radio both a command and its answer can be lost past
+    MAVSDK's re-sends. The link sends arm and takeoff again, `command_retries` times,
+    unless the telemetry shows the command took effect; a call still running past the
+    link's own deadline is never doubled."""
+    link, _ = _link(5.0)
+    link.command_retries = 2
+    sent: list[int] = []
+
+    def make(fail_times: int):
+        async def call() -> None:
+            sent.append(1)
+            if len(sent) <= fail_times:
+                raise CommandTimeoutError("takeoff", "TIMEOUT", "the vehicle did not answer")
+        return call
+
+    await link._call_again("takeoff", make(2), lambda: False)
+    assert len(sent) == 3                                  # two lost, the third answered
+    sent.clear()
+    with pytest.raises(CommandTimeoutError, match="no answer to 3 tries"):
+        await link._call_again("takeoff", make(99), lambda: False)
+    assert len(sent) == 3
+    sent.clear()
+    await link._call_again("takeoff", make(99), lambda: True)   # arrived, answer lost
+    assert len(sent) == 1
+
+    def running():
+        err = CommandTimeoutError("takeoff", "TIMEOUT", "no answer in 5 s")
+        err.call_running = True
+
+        async def call() -> None:
+            sent.append(1)
+            raise err
+        return call
+    sent.clear()
+    with pytest.raises(CommandTimeoutError, match="no answer in 5 s"):
+        await link._call_again("takeoff", running(), lambda: False)
+    assert len(sent) == 1
+
