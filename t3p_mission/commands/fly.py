@@ -39,6 +39,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--connect", metavar="URL",
                    help="MAVSDK URL of a vehicle (e.g. udpin://0.0.0.0:14540); default: start "
                         "the built-in simulated vehicle on a free loopback port")
+    p.add_argument("--system-id", type=int, default=1, metavar="N",
+                   help="MAVLink system id of the vehicle to fly (PX4's MAV_SYS_ID, default "
+                        "1); a second vehicle with the same id on the link refuses the "
+                        "flight, or holds it")
     p.add_argument("--camera", metavar="SPEC",
                    help="synthetic (default), realsense, opencv:N, file:PATH, rtsp://..., images:DIR")
     p.add_argument("--config", metavar="FILE.toml", help="configuration (see config/sample.toml)")
@@ -189,6 +193,8 @@ def run(args: argparse.Namespace) -> int:
     if args.connect is not None:
         from t3p_mission.link.mavsdk_link import check_url
         check_url(args.connect)
+    if not 1 <= args.system_id <= 254:
+        raise BadInputError(f"--system-id must be 1..254, got {args.system_id}")
     from t3p_mission.outputs import prepare
     if args.record:
         prepare(args.record, "fly --record", quiet=args.quiet)
@@ -196,6 +202,7 @@ def run(args: argparse.Namespace) -> int:
         prepare(cfg.recording.folder, "recording.folder", quiet=args.quiet, is_dir=True)
     status = _StatusLine(not args.no_status and not args.quiet)
     spec = FlightSpec(cfg, duration_s=duration, connect_url=args.connect,
+                      system_id=args.system_id,
                       record_path=args.record, command="fly " + shlex.join(sys.argv[2:]),
                       handle_signals=True, on_status=status, on_phase=status.phase)
     try:
@@ -215,6 +222,12 @@ def run(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 1
     pre = summary.get("preflight") or {}
+    if summary.get("refused") and summary.get("duplicate_system"):
+        # nothing was commanded: two vehicles answer as the one asked for
+        if args.json:
+            print_json(summary)
+        print(f"error: {summary['end_reason']}", file=sys.stderr)
+        return 2
     if pre.get("refused"):
         # nothing was commanded: bad input for this flight (the vehicle's parameters)
         if args.json:

@@ -46,15 +46,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the report as one JSON object")
 
 
-async def _read(url: str, system_id: int, timeout_s: float) -> tuple[dict, dict]:
+async def _read(url: str, system_id: int, timeout_s: float) -> tuple[dict, dict, str | None]:
+    """The parameters' values, the errors reading them, and a second vehicle with the
+    same system id if the link saw one."""
     from t3p_mission.link.mavsdk_link import MavsdkLink
 
     async with MavsdkLink(rates=None) as link:
         await link.connect(url, system_id, timeout_s)
         got = await link.read_params(PREFLIGHT_PARAMS, int_names=INT_PARAMS)
+        duplicate = link.duplicate_system
     values = {k: r.value for k, r in got.items()}
     errors = {k: r.error for k, r in got.items() if not r.ok}
-    return values, errors
+    return values, errors, duplicate
 
 
 def _json(report: PreflightReport) -> dict:
@@ -70,13 +73,18 @@ def run(args: argparse.Namespace) -> int:
         cfg = with_overrides(cfg, vehicle={"profile": args.profile})
     ctx = context_from_config(cfg)
     accept = {a.strip().upper() for a in args.accept}
-    values, errors = asyncio.run(_read(args.connect, args.system_id, args.timeout))
+    values, errors, duplicate = asyncio.run(_read(args.connect, args.system_id, args.timeout))
     report = judge(values, ctx, accept=accept, errors=errors)
     if args.json:
-        print_json(_json(report))
+        print_json({**_json(report), "duplicate_system": duplicate})
     else:
         print(f"preflight of {args.connect} for the {ctx.profile.name} profile")
         print(format_table(report))
+    if duplicate is not None:
+        # the parameters read may be either vehicle's: fly refuses this link
+        print(f"preflight: refused: two vehicles with one system id: {duplicate}",
+              file=sys.stderr)
+        return 2
     if report.refused:
         c = report.refused[0]
         more = f" (and {len(report.refused) - 1} more)" if len(report.refused) > 1 else ""

@@ -38,7 +38,11 @@ What it adds to MAVSDK:
   another value (a ground station changed it in flight: PX4 sends changed values on
   every link);
   gimbal pointing as a stream (GIMBAL_MANAGER_SET_ATTITUDE) or as acked commands;
-- MAVSDK's own log lines go to Python logging, never to stdout.
+- MAVSDK's own log lines go to Python logging, never to stdout; from them, a second
+  sender with the link's system id (MAVSDK logs each new UDP remote with the system id of
+  its first message, and the remotes it drops after 10 s of silence) is a
+  DUPLICATE_SYSTEM event: MAVSDK 4 merges both into one system and sends every command
+  to both. A serial radio carries both vehicles on one stream and is not seen this way.
 
 Setpoints are handed to MAVSDK's synchronous C call directly (it only queues one MAVLink
 message) instead of through a thread-pool hop, under the lock the watchdog thread takes
@@ -52,7 +56,9 @@ import collections
 import json
 import logging
 import math
+import re
 import threading
+import weakref
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable, Iterable, Mapping
 from typing import Any, TypeVar
@@ -166,6 +172,29 @@ _URL_SCHEMES = ("udpin://", "udpout://", "udp://", "tcpin://", "tcpout://", "tcp
 _MAVSDK_REPEAT_S = 60.0
 _mavsdk_seen: dict[str, float] = {}
 
+#: MAVSDK's lines about UDP remotes (udp_connection.cpp): a new one, with the system id
+#: of its first message, and one dropped after 10 s of silence
+_NEW_REMOTE = re.compile(r"New system on: (\S+):(\d+) \(system ID: (\d+)\)")
+_GONE_REMOTE = re.compile(r"Removing inactive remote: (\S+):(\d+)")
+#: the links connected (or connecting) in this process; MAVSDK's log does not say which
+#: connection a remote came in on, so the lines are read only while there is one
+_links_watching: weakref.WeakSet[MavsdkLink] = weakref.WeakSet()
+
+
+def _watch_remotes(message: str) -> None:
+    new = _NEW_REMOTE.search(message)
+    gone = None if new else _GONE_REMOTE.search(message)
+    if new is None and gone is None:
+        return
+    links = list(_links_watching)
+    if len(links) != 1:
+        return
+    if new is not None:
+        links[0]._remote_line(f"{new[1]}:{new[2]}", int(new[3]))
+    else:
+        assert gone is not None
+        links[0]._remote_line(f"{gone[1]}:{gone[2]}", None)
+
 
 def _forward_mavsdk_log(level: Any, message: str, file: str | None, line: int) -> bool:
     """MAVSDK's log lines into Python logging (never to stdout). MAVSDK's warnings and
@@ -183,6 +212,10 @@ def _forward_mavsdk_log(level: Any, message: str, file: str | None, line: int) -
             _mavsdk_seen.clear()
         _mavsdk_seen[key] = now
     _mavsdk_log.log(lvl, "%s", message)
+    try:
+        _watch_remotes(str(message))
+    except Exception:  # noqa: BLE001 - MAVSDK's logging thread must never see an error
+        _mavsdk_log.exception("reading MAVSDK's remote line failed")
     return True  # suppress MAVSDK's own printing to stdout
 
 
@@ -326,6 +359,10 @@ class MavsdkLink:
         self._tel_queues: set[asyncio.Queue[Telemetry | None]] = set()
         self._event_queues: set[asyncio.Queue[LinkEvent | None]] = set()
         self.event_log: list[LinkEvent] = []
+        #: the UDP senders seen with the link's system id (MAVSDK's log lines), and the
+        #: first DUPLICATE_SYSTEM's detail (None: one sender)
+        self._senders: set[str] = set()
+        self.duplicate_system: str | None = None
         self.setpoints_sent = 0
         self.offboard_attempts = 0
         self.gimbal_setpoints_sent = 0
@@ -360,7 +397,8 @@ class MavsdkLink:
         ev = LinkEvent(self._clock.now(), kind, detail, param)
         self.event_log.append(ev)
         (log.warning if kind in (EventKind.LINK_LOST, EventKind.WATCHDOG_HOLD,
-                                 EventKind.OFFBOARD_LEFT, EventKind.ERROR)
+                                 EventKind.OFFBOARD_LEFT, EventKind.ERROR,
+                                 EventKind.DUPLICATE_SYSTEM)
          else log.info)("link event %s %s", kind.value, detail)
         for q in self._event_queues:
             q.put_nowait(ev)
@@ -378,6 +416,7 @@ class MavsdkLink:
         _hook_mavsdk_log()
         self._loop = asyncio.get_running_loop()
         self.url, self.system_id = url, system_id
+        _links_watching.add(self)
         m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         self._mavsdk = m
         try:
@@ -403,6 +442,35 @@ class MavsdkLink:
         self._emit(EventKind.CONNECTED, f"system {system_id} on {url}")
         if self.rates is not None:
             await self._request_rates(self.rates)
+
+    def _remote_line(self, endpoint: str, system_id: int | None) -> None:
+        """MAVSDK's log saw a new UDP remote (`system_id` of its first message) or dropped
+        one (None); from MAVSDK's thread, so handed to the event loop."""
+        loop = self._loop
+        if loop is None or loop.is_closed():
+            return
+        try:
+            loop.call_soon_threadsafe(self._on_remote, endpoint, system_id)
+        except RuntimeError:            # the loop closed meanwhile
+            pass
+
+    def _on_remote(self, endpoint: str, system_id: int | None) -> None:
+        if system_id is None:
+            self._senders.discard(endpoint)
+            return
+        if system_id != self.system_id or endpoint in self._senders:
+            return
+        others = sorted(self._senders)
+        self._senders.add(endpoint)
+        if not others:
+            return
+        detail = (f"system id {system_id} also sends from {endpoint} (first from "
+                  f"{', '.join(others)}): two vehicles with one MAV_SYS_ID are merged "
+                  "into one by MAVSDK, and every command goes to both; give each its own "
+                  "MAV_SYS_ID")
+        if self.duplicate_system is None:
+            self.duplicate_system = detail
+        self._emit(EventKind.DUPLICATE_SYSTEM, detail)
 
     async def _request_rates(self, r: TelemetryRates) -> None:
         """Ask for the mission's rates (MAVSDK's set_rate_* send
@@ -1320,6 +1388,7 @@ class MavsdkLink:
             await self._teardown()
 
     async def _teardown(self) -> None:
+        _links_watching.discard(self)
         self._watchdog.stop()
         pending = {f for f in self._inflight if not f.done()}
         if pending:

@@ -305,6 +305,10 @@ class EventKind(enum.Enum):
     #: a PX4 parameter changed (a PARAM_VALUE the link did not ask for, with another
     #: value than the last one known: a ground station set it); `param` says which
     PARAM_CHANGED = "param_changed"
+    #: a second sender uses the link's system id (on UDP, from another address): two
+    #: vehicles with one MAV_SYS_ID, whose telemetry MAVSDK merges into one system and
+    #: to which every command goes
+    DUPLICATE_SYSTEM = "duplicate_system"
 
 
 @dataclass(frozen=True, slots=True)

@@ -341,6 +341,15 @@ class FollowCheck:
         self._sum = [0.0, 0.0, 0.0, 0.0]
 
 
+def duplicate_system(detail: str) -> Finish:
+    """A second vehicle answers with the link's system id once t3p commands the vehicle
+    (the link's DUPLICATE_SYSTEM): the telemetry is two aircraft's, merged, so nothing
+    steered from it is valid; the flight ends holding (the hold goes to both)."""
+    return Finish(FinishAction.HOLD, S.FINISH, f"two vehicles with one system id: {detail}",
+                  "a second vehicle with the same system id: hold",
+                  ("duplicate_system", detail))
+
+
 def parameter_changed(name: str, value: float, before, ctx, accept=()) -> tuple[Finish | None, str]:
     """A PX4 parameter changed in flight (a ground station set it; PX4 sends the new
     value out): judged again with the values preflight read (`before`, its

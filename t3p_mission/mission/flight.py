@@ -60,6 +60,8 @@ class FlightSpec:
     config: MissionConfig
     duration_s: float = 120.0
     connect_url: str | None = None          # None: the built-in simulated vehicle
+    #: the vehicle's MAVLink system id (the built-in vehicle is started with it)
+    system_id: int = 1
     record_path: Path | None = None         # None: a timestamped file in the config's folder
     target_track: TargetTrack | None = None  # else the config's scenario
     command: str = "fly"
@@ -134,7 +136,7 @@ async def run_flight(spec: FlightSpec) -> dict:
                              takeoff_alt_m=profile.altitude_m,
                              gimbal=bool(cfg.camera.mount.gimbal),
                              gimbal_tilt_deg=cfg.camera.mount.tilt_deg,
-                             fixedwing_offboard="px4")
+                             fixedwing_offboard="px4", system_id=spec.system_id)
         if spec.vehicle_overrides:
             vcfg = replace(vcfg, **spec.vehicle_overrides)
         if spec.vehicle_thread:
@@ -226,6 +228,7 @@ async def run_flight(spec: FlightSpec) -> dict:
         mission = Mission(cfg, link, clock, core, camera=camera,
                           observer=make_observer(cfg, intr), recorder=recorder, scene=scene,
                           truth=truth, duration_s=spec.duration_s, connect_url=url,
+                          system_id=spec.system_id,
                           on_status=spec.on_status, on_phase=spec.on_phase)
         holder.append(mission)
         if vthread is not None:

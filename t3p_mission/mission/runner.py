@@ -57,6 +57,7 @@ from t3p_mission.mission.decide import (
     Watch,
     flight_check,
     hands_off_reason,
+    duplicate_system,
     parameter_changed,
     vehicle_check,
 )
@@ -79,6 +80,11 @@ class PreflightRefused(Exception):
         super().__init__(f"preflight refused {c.name} = {c.value_text} ({c.meaning}): "
                          f"{c.reason}{more}")
         self.report = report
+
+
+class DuplicateSystemRefused(Exception):
+    """A second vehicle answers with the same system id before take-off; nothing was
+    commanded."""
 
 
 class FlightOver(Exception):
@@ -125,7 +131,7 @@ class Mission:
                  recorder=None, scene=None,
                  truth: Callable[[float], tuple[UavState, TargetState]] | None = None,
                  duration_s: float = 120.0, connect_url: str | None = None,
-                 on_status: Callable[[Status], None] | None = None,
+                 system_id: int = 1, on_status: Callable[[Status], None] | None = None,
                  on_phase: Callable[[str], None] | None = None) -> None:
         self.config = config
         self.link = link
@@ -138,6 +144,7 @@ class Mission:
         self.truth = truth
         self.recorder = recorder
         self.connect_url = connect_url
+        self.system_id = system_id
         self.on_status = on_status
         #: told each phase of the start as it begins ("connecting to ...", the preflight
         #: table, "arming", ...): what a user sees before the status line
@@ -151,6 +158,8 @@ class Mission:
         self.end_reason = ""
         self.final_mode = ""
         self.error: str | None = None
+        #: the flight was refused before anything was commanded
+        self.refused = False
         self.traces = Traces()
         self.link_stats = LinkStats()
         #: the one pose history: telemetry in, the pose at a frame's time out
@@ -288,20 +297,23 @@ class Mission:
                     raise LinkError("no connection URL and the link is not connected")
                 self._phase(f"connecting to {self.connect_url} (up to {t_conn.connect_s:g} s)")
                 await self._unless_stopped(
-                    self.link.connect(self.connect_url, 1, t_conn.connect_s))
+                    self.link.connect(self.connect_url, self.system_id, t_conn.connect_s))
             self.sm.go(self.clock.now(), S.PREFLIGHT, "connected")
             self._phase(f"waiting for the vehicle to be healthy (up to {t_conn.health_s:g} s)")
             await self._unless_stopped(self.link.wait_healthy(t_conn.health_s))
             await self._unless_stopped(self._preflight())
+            if (dup := self._duplicate_seen()) is not None:
+                raise DuplicateSystemRefused(f"two vehicles with one system id: {dup}")
             self.sm.go(self.clock.now(), S.TAKEOFF, "healthy")
             await self._unless_stopped(self._takeoff())
             await self._fly()
         except FlightOver as fo:
             self.finish_action, self.end_reason = fo.action, fo.reason
-        except PreflightRefused as pr:
+        except (PreflightRefused, DuplicateSystemRefused) as pr:
             # t3p never took the vehicle: nothing to command
             self.finish_action, self.end_reason = FinishAction.HANDS_OFF, str(pr)
             self.error = str(pr)
+            self.refused = True
             log.info("%s", pr)          # the command says it, once
         except LinkError as exc:
             self.error = str(exc)
@@ -416,7 +428,17 @@ class Mission:
             raise FlightOver(FinishAction.HANDS_OFF,
                              hands_off_reason(tel.flight_mode, "the takeoff", tel.failsafe))
 
+    def _duplicate_seen(self) -> str | None:
+        """The first DUPLICATE_SYSTEM the link reported, if any (also one from before the
+        flight: the link may have been connected before)."""
+        for ev in self.link.event_log:
+            if ev.kind == EventKind.DUPLICATE_SYSTEM:
+                return ev.detail
+        return None
+
     async def _fly(self) -> None:
+        if (dup := self._duplicate_seen()) is not None:   # it came during the climb
+            self._finish(self.clock.now(), duplicate_system(dup))
         now = self.clock.now()
         self._watch = Watch(now)
         tel = self.link.latest()
@@ -600,6 +622,8 @@ class Mission:
             self._record_link_event(ev)
             if ev.kind == EventKind.PARAM_CHANGED and ev.param is not None:
                 self._on_param_changed(*ev.param)
+            elif ev.kind == EventKind.DUPLICATE_SYSTEM and self.sm.state in FLYING:
+                self._finish(self.clock.now(), duplicate_system(ev.detail))
         await asyncio.Event().wait()
 
     def _on_param_changed(self, name: str, value: float) -> None:
@@ -836,6 +860,10 @@ class Mission:
                              if tr.new == S.PREFLIGHT),
             "end_reason": self.end_reason or self.error or "",
             "error": self.error,
+            #: the flight was refused before anything was commanded (preflight's
+            #: parameters, a second vehicle with the same system id)
+            "refused": self.refused,
+            "duplicate_system": self._duplicate_seen(),
             "finish_action": self.finish_action.value if self.finish_action else "",
             "final_flight_mode": self.final_mode,
             "profile": p.name, "planner": self.core.planner.name,

@@ -237,3 +237,42 @@ def test_preflight_warns_on_px4_defaults_before_takeoff_and_refuses_a_bad_value(
     assert sum("COM_OBL_RC_ACT" in line for line in r2.stderr.splitlines()) == 1, r2.stderr
     assert "Traceback" not in r2.stderr and r2.stdout == ""
     assert veh2.poll() is None
+
+
+@pytest.mark.timeout(90)
+def test_two_vehicles_with_one_system_id_refuse_the_flight(tmp_path: Path,
+                                                           sim_vehicle_process) -> None:
+    """Issue 17: two `sim-vehicle`s on one port, both system id 1. MAVSDK merges them
+    into one system and would send every command to both: `fly` says so in one line and
+    exits 2, having commanded nothing. `fly --system-id 2` beside a vehicle with id 1
+    flies the one it asked for."""
+    from tests.integration.conftest import free_udp_port
+
+    port = free_udp_port()
+    sim_vehicle_process(port)
+    sim_vehicle_process(port)
+    p = _spawn(tmp_path, "--connect", f"udpin://127.0.0.1:{port}", "--duration", "5")
+    try:
+        out, err = p.communicate(timeout=60)
+    finally:
+        _reap(p)
+    assert p.returncode == 2, err[-2000:]
+    errors = [ln for ln in err.splitlines() if ln.startswith("error:")]
+    assert len(errors) == 1 and "two vehicles with one system id" in errors[0], err[-2000:]
+    assert "give each its own MAV_SYS_ID" in errors[0]
+    s = json.loads(out)
+    assert s["refused"] and s["finish_action"] == "none" and s["duplicate_system"]
+    assert "takeoff" not in [t["to"] for t in s["transitions"]]
+
+    port2 = free_udp_port()
+    sim_vehicle_process(port2)
+    sim_vehicle_process(port2, "--system-id", "2")
+    p = _spawn(tmp_path, "--connect", f"udpin://127.0.0.1:{port2}", "--system-id", "2",
+               "--scenario", "straight", "--duration", "5")
+    try:
+        out, err = p.communicate(timeout=60)
+    finally:
+        _reap(p)
+    assert p.returncode == 0, err[-2000:]
+    s = json.loads(out)
+    assert s["duplicate_system"] is None and s["end_reason"] == "duration reached", s

@@ -123,3 +123,39 @@ async def test_a_command_is_sent_again_after_mavsdk_gives_up_unless_it_took_effe
         await link._call_again("takeoff", running(), lambda: False)
     assert len(sent) == 1
 
+
+async def test_a_second_sender_with_the_link_s_system_id_is_an_event() -> None:
+    """Issue 17: MAVSDK logs each new UDP remote with its first message's system id; a
+    second one with the link's id while the first still sends is DUPLICATE_SYSTEM, once
+    per new sender; one MAVSDK dropped (10 s silent) no longer counts."""
+    from t3p_mission.link import EventKind
+    from t3p_mission.link.mavsdk_link import _forward_mavsdk_log, _links_watching
+    link = MavsdkLink()
+    link.system_id = 1
+    link._loop = asyncio.get_running_loop()
+    _links_watching.add(link)
+    try:
+        def line(text: str) -> None:
+            _forward_mavsdk_log(1, text, None, 0)
+
+        line("New system on: 127.0.0.1:5000 (system ID: 1)")
+        line("New system on: 127.0.0.1:6000 (system ID: 255)")    # a ground station
+        await asyncio.sleep(0.05)
+        assert link.duplicate_system is None
+        line("New system on: 127.0.0.1:7000 (system ID: 1)")
+        await asyncio.sleep(0.05)
+        dups = [e for e in link.event_log if e.kind == EventKind.DUPLICATE_SYSTEM]
+        assert len(dups) == 1 and "127.0.0.1:7000" in dups[0].detail
+        assert "127.0.0.1:5000" in dups[0].detail and link.duplicate_system
+        line("Removing inactive remote: 127.0.0.1:5000")
+        line("Removing inactive remote: 127.0.0.1:7000")
+        line("New system on: 127.0.0.1:8000 (system ID: 1)")    # a vehicle restarted
+        await asyncio.sleep(0.05)
+        assert len([e for e in link.event_log if e.kind == EventKind.DUPLICATE_SYSTEM]) == 1
+        other = MavsdkLink()                       # two links: lines are not attributed
+        _links_watching.add(other)
+        line("New system on: 127.0.0.1:9000 (system ID: 1)")
+        await asyncio.sleep(0.05)
+        assert len([e for e in link.event_log if e.kind == EventKind.DUPLICATE_SYSTEM]) == 1
+    finally:
+        _links_watching.clear()

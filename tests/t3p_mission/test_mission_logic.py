@@ -678,6 +678,40 @@ async def test_a_vehicle_back_in_offboard_after_its_failsafe_is_not_left_there(
         assert s["final_flight_mode"] == "HOLD"
 
 
+async def test_a_second_vehicle_with_the_same_id_refuses_the_flight() -> None:
+    """Issue 17: two vehicles with one system id, seen before take-off (the link's
+    DUPLICATE_SYSTEM): nothing is commanded, and the summary says why."""
+    link = FakeLink(VirtualClock(), make_telemetry(up_m=0.0, mode=FlightMode.HOLD, armed=False,
+                                                   offboard_state=OffboardState.INACTIVE))
+    link.params = dict(_PX4_DEFAULTS)
+    m, _ = _flight(link, duration_s=0.5)
+    link.emit(EventKind.DUPLICATE_SYSTEM, "system id 1 also sends from 127.0.0.1:2")
+    s = await m.run()
+    assert link.calls == ["wait_healthy", "read_params"], link.calls
+    assert s["refused"] and s["finish_action"] == "none"
+    assert s["end_reason"] == ("two vehicles with one system id: system id 1 also sends "
+                               "from 127.0.0.1:2")
+    assert s["duplicate_system"] == "system id 1 also sends from 127.0.0.1:2"
+
+
+async def test_a_second_vehicle_with_the_same_id_in_flight_holds() -> None:
+    import asyncio
+    link = FakeLink(VirtualClock(), make_telemetry(mode=FlightMode.HOLD,
+                                                   offboard_state=OffboardState.INACTIVE))
+    m, _ = _flight(link, duration_s=4.0, timeouts={"acquire_s": 100.0})
+
+    async def second():
+        await link.clock.sleep(2.0)
+        link.emit(EventKind.DUPLICATE_SYSTEM, "system id 1 also sends from 127.0.0.1:2")
+
+    s, _ = await asyncio.gather(m.run(), second())
+    assert s["end_reason"].startswith("two vehicles with one system id"), s["end_reason"]
+    assert s["finish_action"] == "hold" and not s["refused"]
+    assert link.calls[-1] == "stop_offboard"            # PX4 holds when offboard stops
+    t_end = next(t["t_s"] for t in s["transitions"] if t["to"] == "finish")
+    assert t_end < 2.1 + 1.0, s["transitions"]
+
+
 PARAM_CHANGES = [
     # (parameter, new value, profile, what the mission does)
     ("COM_OBL_RC_ACT", 5, "multicopter", "fly"),        # Hold: recovers by itself
