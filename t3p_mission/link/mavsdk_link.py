@@ -23,9 +23,11 @@ What it adds to MAVSDK:
   TEMPORARILY_REJECTED retried `offboard_retries` times (MAVSDK reports DENIED and
   TEMPORARILY_REJECTED alike; the link reads the COMMAND_ACK itself);
 - arm and takeoff tried again on a lossy radio: when MAVSDK gives up with TIMEOUT
-  after its own re-sends (both the command and its answer can be lost), the link asks
-  the telemetry whether the command took effect (armed; the TAKEOFF mode or the climb)
-  and otherwise sends it again, `command_retries` times;
+  after its own re-sends, the link sends it again, `command_retries` times, while the
+  telemetry does not show it done (the command was lost). Done but unanswered, it is
+  never sent again (a late answer would pass for the new one's): an arm is then an
+  error (the answers may be late: nothing can be confirmed), a takeoff after an
+  answered arm is confirmed by the telemetry (TAKEOFF, or the climb);
 - a link loss silences MAVSDK's re-sending of the last setpoint without a mode command
   (the offboard plugin is replaced): PX4's offboard-loss fallback clears when setpoints
   come back, so a stale setpoint re-sent after the link returns would pull the vehicle
@@ -1020,26 +1022,38 @@ class MavsdkLink:
             raise _translate(what, exc, offboard) from exc
 
     async def _call_again(self, what: str, make: Callable[[], Awaitable[Any]],
-                          took_effect: Callable[[], bool]) -> None:
-        """`_call(what, make())`, sent again after MAVSDK's own TIMEOUT unless the
-        telemetry shows `took_effect()` (the command arrived, its answer was lost):
-        `command_retries` times, then the last timeout is raised, saying how many tries.
-        A call still running past the link's deadline is not doubled: that raises."""
+                          took_effect: Callable[[], bool], *,
+                          effect_confirms: bool) -> None:
+        """`_call(what, make())`, sent again after MAVSDK's own TIMEOUT, `command_retries`
+        times, while the telemetry does not show it `took_effect()`: on a lossy radio
+        the command was lost. A vehicle that shows it done got the command, and its
+        answer was lost or is late; sent again, a late answer to the first would pass for
+        the answer to the second (MAVSDK matches answers by command): the ack_delay_start
+        fault took off on a link whose every answer came seconds late. So then it is
+        never sent again: with `effect_confirms` (the takeoff, after an answered arm) the
+        telemetry confirms it; without (the arm, the first command) it raises, and the
+        flight ends on the ground. A call still running past the link's deadline is not
+        doubled: that raises."""
         tries = self.command_retries + 1
         for attempt in range(1, tries + 1):
             try:
                 await self._call(what, make())
                 return
             except CommandTimeoutError as exc:
-                if took_effect():
-                    log.info("%s: no answer, but the vehicle shows it done (try %d)",
-                             what, attempt)
-                    return
-                if exc.call_running or attempt == tries:
-                    if attempt > 1:
-                        raise CommandTimeoutError(
-                            what, "TIMEOUT", f"no answer to {attempt} tries") from exc
+                if exc.call_running:
                     raise
+                if took_effect():
+                    if effect_confirms:
+                        log.warning("%s: no answer, but the vehicle shows it done", what)
+                        return
+                    raise CommandTimeoutError(
+                        what, "TIMEOUT", "the vehicle did it but did not answer: its "
+                        "answers are lost or late, and no command can be confirmed") from exc
+                if attempt == tries:
+                    if attempt == 1:
+                        raise
+                    raise CommandTimeoutError(what, "TIMEOUT",
+                                              f"no answer to {attempt} tries") from exc
                 log.warning("%s: no answer (try %d of %d), sending it again", what,
                             attempt, tries)
 
@@ -1057,7 +1071,7 @@ class MavsdkLink:
         self._require()
         act = self._action
         assert act is not None
-        await self._call_again("arm", act.arm, self._armed_now)
+        await self._call_again("arm", act.arm, self._armed_now, effect_confirms=False)
 
     async def disarm(self) -> None:
         self._require()
@@ -1073,8 +1087,9 @@ class MavsdkLink:
         alt = float(altitude_m)
         # a parameter set: sending it again is harmless
         await self._call_again("set takeoff altitude",
-                               lambda: act.set_takeoff_altitude(alt), lambda: False)
-        await self._call_again("takeoff", act.takeoff, self._taking_off)
+                               lambda: act.set_takeoff_altitude(alt), lambda: False,
+                               effect_confirms=False)
+        await self._call_again("takeoff", act.takeoff, self._taking_off, effect_confirms=True)
 
     async def hold(self) -> None:
         self._require()

@@ -43,7 +43,8 @@ reach it; a non-loopback address only when `host` is one. It answers whoever tal
 It runs as one asyncio task (`async with SimVehicle(cfg) as v:`, or `await v.run()`), so
 tests inject faults at run time by plain method calls: `drop_link(s)`, `drop_uplink(s)`,
 `set_loss()`,
-`set_deny_offboard()`, `reject_offboard(n)`, `lose_commands(id, n)`, `set_ack_delay()`,
+`set_deny_offboard()`, `reject_offboard(n)`, `lose_commands(id, n)`, `lose_acks(id, n)`,
+`set_ack_delay()`,
 `set_gps_lost()`,
 `set_rc_present()`, `set_param()`, `ekf_reset()`, `pilot_takeover()`. The physics uses the
 injected clock; MAVSDK's own timers run on the wall clock, so a flight through MAVSDK
@@ -474,6 +475,9 @@ class SimVehicle:
         #: lose_commands(): command id -> how many more to lose; how many were lost
         self._commands_to_lose: dict[int, int] = {}
         self.commands_lost = 0
+        #: lose_acks(): command id -> how many more answers to lose; how many were lost
+        self._acks_to_lose: dict[int, int] = {}
+        self.acks_lost = 0
         self.setpoint_listener: Callable[[SetpointRecord], None] | None = None
         #: Sees every outgoing datagram (tests decode acks and telemetry from it).
         self.tap: Callable[[bytes], None] | None = None
@@ -650,6 +654,12 @@ class SimVehicle:
     def reject_offboard(self, times: int) -> None:
         """Answer the next `times` offboard switches TEMPORARILY_REJECTED."""
         self._offboard_rejections = max(0, int(times))
+
+    def lose_acks(self, command_id: int, times: int) -> None:
+        """Lose the next `times` COMMAND_ACKs of `command_id` on the way out: the command
+        is carried out, its answer never arrives."""
+        self._acks_to_lose[int(command_id)] = max(0, int(times))
+        log.info("fault: the next %d answers to command %d lost", times, command_id)
 
     def lose_commands(self, command_id: int, times: int) -> None:
         """Lose the next `times` COMMAND_LONG/COMMAND_INT with `command_id` on the way
@@ -1341,6 +1351,10 @@ class SimVehicle:
     # ---- commands
 
     def _ack(self, msg: M.MAVLink_message, command: int, result: int) -> None:
+        if self._acks_to_lose.get(command, 0) > 0:
+            self._acks_to_lose[command] -= 1
+            self.acks_lost += 1
+            return
         ack = self._mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(),
                                            msg.get_srcComponent())
         self._send_later(ack, self.config.ack_latency_s + self.faults.ack_delay_s)

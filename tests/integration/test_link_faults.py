@@ -25,7 +25,7 @@ from t3p_mission.link import (
 )
 from t3p_mission.link.mavsdk_link import MavsdkLink
 from t3p_mission.simvehicle import Faults, Px4Mode
-from tests.integration.conftest import free_udp_port, land_and_disarm, take_off
+from tests.integration.conftest import TEST_ALT_M, free_udp_port, land_and_disarm, take_off
 
 pytestmark = [pytest.mark.integration]
 
@@ -208,8 +208,10 @@ async def test_delayed_acks(vehicle_and_link) -> None:
     with pytest.raises(CommandTimeoutError):
         await link.land()           # on the ground: nothing in the telemetry says "done"
     assert time.monotonic() - t0 < 7.0
-    # the takeoff's answer is lost too, but the vehicle is seen taking off: not an error
+    # the takeoff after an answered arm: unanswered, but the telemetry shows it
+    t0 = time.monotonic()
     await link.takeoff(3.0)
+    assert time.monotonic() - t0 < 7.0
     vehicle.set_ack_delay(0.0)
     await link.wait_for(lambda t: t.in_air, 5.0, "in air (the command itself arrived)")
     await land_and_disarm(link)
@@ -225,6 +227,32 @@ async def test_takeoff_and_arm_sent_again_on_a_lossy_radio(vehicle_and_link) -> 
     vehicle.lose_commands(M.MAV_CMD_NAV_TAKEOFF, 6)
     await take_off(link)
     assert vehicle.commands_lost == 12
+    await land_and_disarm(link)
+
+
+@pytest.mark.timeout(60)
+async def test_a_lost_answer_to_a_command_carried_out(vehicle_and_link, caplog) -> None:
+    """The command arrives every time but its answers are lost: MAVSDK reports TIMEOUT
+    with the command done. It is never sent again (a late answer would pass for the new
+    one's): an unanswered arm is an error, and the vehicle is disarmed; a takeoff after an
+    answered arm stands on the telemetry."""
+    from pymavlink.dialects.v20 import common as M
+    vehicle, link = vehicle_and_link
+    vehicle.lose_acks(M.MAV_CMD_COMPONENT_ARM_DISARM, 4)
+    with pytest.raises(CommandTimeoutError, match="did it but did not answer"):
+        await link.arm()
+    assert vehicle.acks_lost == 4 and link.latest().armed
+    await link.disarm()
+    await link.wait_for(lambda t: not t.armed, 5.0, "disarmed")
+    await link.arm()
+    vehicle.lose_acks(M.MAV_CMD_NAV_TAKEOFF, 4)
+    with caplog.at_level("WARNING", logger="t3p_mission.link.mavsdk_link"):
+        await link.takeoff(TEST_ALT_M)
+    assert vehicle.acks_lost == 8
+    assert any("no answer, but the vehicle shows it done" in r.getMessage()
+               for r in caplog.records), [r.getMessage() for r in caplog.records]
+    await link.wait_for(lambda t: t.in_air and t.relative_altitude_m > TEST_ALT_M - 0.5,
+                        15.0, "climbed")
     await land_and_disarm(link)
 
 

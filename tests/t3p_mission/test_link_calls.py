@@ -85,29 +85,35 @@ async def test_a_late_failure_is_collected_not_reported(caplog) -> None:
 
 
 async def test_a_command_is_sent_again_after_mavsdk_gives_up_unless_it_took_effect() -> None:
-    """Issue 14: on a lossy radio both a command and its answer can be lost past
-    MAVSDK's re-sends. The link sends arm and takeoff again, `command_retries` times,
-    unless the telemetry shows the command took effect; a call still running past the
-    link's own deadline is never doubled."""
+    """Issue 14: on a lossy radio a command can be lost past MAVSDK's re-sends: the link
+    sends arm and takeoff again, `command_retries` times, while the telemetry does not
+    show it done. Done but unanswered, it is never sent again (a late answer to it would
+    pass for the next one's): the arm is an error, the takeoff stands on the telemetry.
+    A call still running past the link's own deadline is never doubled."""
     link, _ = _link(5.0)
     link.command_retries = 2
     sent: list[int] = []
 
     def make(fail_times: int):
+        # MAVSDK's TIMEOUT after its own re-sends (not the link's deadline)
         async def call() -> None:
             sent.append(1)
             if len(sent) <= fail_times:
-                raise CommandTimeoutError("takeoff", "TIMEOUT", "the vehicle did not answer")
+                raise CommandTimeoutError("arm", "TIMEOUT", "the vehicle did not answer")
         return call
 
-    await link._call_again("takeoff", make(2), lambda: False)
+    await link._call_again("arm", make(2), lambda: False, effect_confirms=False)
     assert len(sent) == 3                                  # two lost, the third answered
     sent.clear()
     with pytest.raises(CommandTimeoutError, match="no answer to 3 tries"):
-        await link._call_again("takeoff", make(99), lambda: False)
+        await link._call_again("arm", make(99), lambda: False, effect_confirms=False)
     assert len(sent) == 3
     sent.clear()
-    await link._call_again("takeoff", make(99), lambda: True)   # arrived, answer lost
+    with pytest.raises(CommandTimeoutError, match="did it but did not answer"):
+        await link._call_again("arm", make(99), lambda: True, effect_confirms=False)
+    assert len(sent) == 1                                  # never sent again
+    sent.clear()
+    await link._call_again("takeoff", make(99), lambda: True, effect_confirms=True)
     assert len(sent) == 1
 
     def running():
@@ -120,7 +126,7 @@ async def test_a_command_is_sent_again_after_mavsdk_gives_up_unless_it_took_effe
         return call
     sent.clear()
     with pytest.raises(CommandTimeoutError, match="no answer in 5 s"):
-        await link._call_again("takeoff", running(), lambda: False)
+        await link._call_again("takeoff", running(), lambda: False, effect_confirms=True)
     assert len(sent) == 1
 
 
