@@ -58,7 +58,13 @@ that the path's far points move at most 0.3 v: measured).
 A last-resort guard on the band, while the UAV is off its path (cross-track over L/4 or
 heading error over 30°): predicted over 2 / u_max with the target at constant velocity,
 if turning to ψ_d and holding it would leave [D_min, D_max] and a full turn either way
-would not (or less), the full turn is flown (the one that moves the view towards σ).
+would not (or less), the full turn is flown (the one that moves the view towards σ). A
+fixed wing's turns are predicted relative to the air, drifting with the wind (its
+estimate: the ground velocity less the airspeed along the nose, low-passed over 5 s; 0
+in the pure simulation, where the nose is the course). Measured through MAVSDK on the
+PX4-like fixed wing in an 8 m/s wind, 120 s, quiet machine: `straight` 0.936 in band
+before, 1.000 after (but the view swept 186°, where it kept 67°); `turn` and `u-turn`
+1.000 both (largest range 599 m before, 542 m after on the u-turn).
 
 The side (planner.side): `auto` fixes σ at the view azimuth where the UAV first reaches
 the band; a world side is σ itself; a course side is the target's course (a 3 s
@@ -110,6 +116,10 @@ from planner.relative_paths import FAMILIES, LOOP, TABLE_SAMPLES, sampled_path, 
 
 log = logging.getLogger(__name__)
 
+#: The fixed wing's wind estimate is low-passed this long (s): over a turn the ground
+#: speed swings by twice the wind, and the estimate must not follow that.
+WIND_TAU_S = 5.0
+
 PI = math.pi
 TWO_PI = 2.0 * math.pi
 _PHASE_TO_SAMPLE = TABLE_SAMPLES / TWO_PI
@@ -156,7 +166,7 @@ class SideVfPlanner:
                  "tau_course_s", "theta", "tilt_max_rad", "tilt_rad",
                  "v_course_min_m_s", "view_margin_rad", "can_speed_up", "chase_on_m_s",
                  "chase_off_m_s", "chase_gain_1_s", "v_top_m_s", "chasing", "too_fast",
-                 "too_fast_s", "_too_fast_t", "_vc_fast")
+                 "too_fast_s", "_too_fast_t", "_vc_fast", "wind")
 
     def __init__(self, profile: VehicleProfile, *, side: str | sides.Side = "auto",
                  margin_frac: float = 0.2, view_margin_deg: float = 5.0,
@@ -321,6 +331,9 @@ class SideVfPlanner:
         self.too_fast_s = 0.0           # for how long, in all
         self._too_fast_t = nan          # the time of the last judgement
         self._vc_fast = nan             # |v_C| low-passed over 1 s
+        #: a fixed wing's wind estimate (east, north, m/s): the ground velocity less the
+        #: airspeed along the nose, low-passed over WIND_TAU_S (0 without a yaw)
+        self.wind = (0.0, 0.0)
         self._status = PlannerStatus("acquire", 0, 0)
 
     @property
@@ -360,6 +373,13 @@ class SideVfPlanner:
             dt = 0.0
         self._t_last = t
         self._step_n += 1
+        yaw = uav.yaw_rad
+        if not self.profile.can_hover and yaw == yaw and dt > 0.0:
+            va = self._v0
+            k = dt / (WIND_TAU_S + dt)
+            we0, wn0 = self.wind
+            self.wind = (we0 + k * (vu * sin(psi) - va * sin(yaw) - we0),
+                         wn0 + k * (vu * cos(psi) - va * cos(yaw) - wn0))
         # the estimate brought to the UAV's time (constant velocity, never backwards)
         lag = t - estimate.t_s
         if lag > 0.0:
@@ -614,7 +634,7 @@ class SideVfPlanner:
         if self.guard and (self._guard_turn or self._step_n % 4 == 0 and (
                 abs(cross) > 0.25 * sc or abs(e_psi) > 0.52)):
             # off its path (a transient): the guard checks the band
-            u = self._band_guard(u, psi_d, psi, x0, y0, vte, vtn, vu)
+            u = self._band_guard(u, psi_d, psi, x0, y0, vte, vtn, vu, uav.yaw_rad)
         # the status: the path's centre, radius L (at least R_min) in 5 m steps, rebuilt
         # when the centre moved 2 % of it (for the loiter and the report)
         ce += oe
@@ -942,22 +962,32 @@ class SideVfPlanner:
 
     # --- the band's guard ----------------------------------------------------------------
     def _band_guard(self, u: float, psi_d: float, psi: float, x0: float, y0: float,
-                    vte: float, vtn: float, v: float) -> float:
+                    vte: float, vtn: float, v: float, yaw: float = math.nan) -> float:
         """The last resort of the band (module docstring): u kept while turning to ψ_d
         and holding it stays in [D_min, D_max] over the horizon; otherwise the full turn
-        that stays in (or overruns least), the one moving the view towards σ first."""
+        that stays in (or overruns least), the one moving the view towards σ first.
+        A fixed wing in wind turns its airspeed vector (along the nose, `yaw`) and drifts
+        with the wind: predicted so, the downwind half of a turn is as fast as it is."""
         p = self.profile
         u_max = p.u_max_rad_s
         lo, hi = p.d_min_m, p.d_max_m
         e = wrap_pi(psi_d - psi)
-        intent = self._overrun(x0, y0, psi, v, vte, vtn, u_max if e > 0.0 else -u_max,
+        we, wn = self.wind
+        if we != 0.0 or wn != 0.0:
+            # relative to the air: the nose's heading at the airspeed, the target's
+            # velocity less the wind
+            h, va = (yaw if yaw == yaw else psi), self._v0
+            vre, vrn = vte - we, vtn - wn
+        else:
+            h, va, vre, vrn = psi, v, vte, vtn
+        intent = self._overrun(x0, y0, h, va, vre, vrn, u_max if e > 0.0 else -u_max,
                                abs(e) / u_max, lo, hi)
         if intent <= 0.0:
             self._guard_turn = 0.0
             return u
         best = None
         for w in (u_max, -u_max):
-            over = self._overrun(x0, y0, psi, v, vte, vtn, w, math.inf, lo, hi)
+            over = self._overrun(x0, y0, h, va, vre, vrn, w, math.inf, lo, hi)
             # its first move: heading ψ + 0.3 w from here, and the view it gives
             dev = abs(wrap_pi(self.sigma_rad - math.atan2(
                 x0 + v * math.sin(psi + 0.3 * w), y0 + v * math.cos(psi + 0.3 * w))))
@@ -974,7 +1004,9 @@ class SideVfPlanner:
                  w: float, turn_s: float, lo: float, hi: float) -> float:
         """Largest range overrun (m; ≤ 0 inside the band) of the UAV at (x0, y0) from the
         target, heading ψ at speed v: straight for the lag, turning at w for turn_s, then
-        straight, sampled 16 times over the horizon; the target at (vte, vtn)."""
+        straight, sampled 16 times over the horizon; the target at (vte, vtn). (In a
+        frame moving with the wind, where a fixed wing turns at its airspeed, the
+        target's velocity is its own less the wind.)"""
         lag = self.guard_lag_s
         dt = self.guard_horizon_s / 16.0
         s0, c0 = math.sin(psi), math.cos(psi)

@@ -245,3 +245,47 @@ def test_standard_suite(prof_name: str, scenario: str, seed: int) -> None:
     assert m["rd_in_band_frac"] >= 0.999, case
     assert m["view_spread_deg"] <= 100.0, case
     assert m["heading_rate_max_deg_s"] <= math.degrees(profile.u_max_rad_s) + 1e-9, case
+
+
+def _fly_in_wind(wind_e: float, wind_n: float, duration_s: float = 300.0,
+                 target_speed_frac: float = 0.3):
+    """A fixed wing as PX4 flies one: its airspeed along the nose, turned at the
+    planner's rate, plus the wind over the ground; the telemetry's heading is the course,
+    its speed the ground speed, its yaw the nose. The target straight north."""
+    p = FIXEDWING
+    pl = SideVfPlanner(p)
+    va, d = p.cruise_speed_m_s, p.band_centre_m
+    e, n, yaw = -d, 0.0, 0.0
+    vt = target_speed_frac * va
+    dt, rng = 0.05, []
+    for k in range(int(round(duration_s / dt))):
+        t = k * dt
+        ge, gn = va * math.sin(yaw) + wind_e, va * math.cos(yaw) + wind_n
+        uav = UavState(t, e, n, math.atan2(ge, gn), math.hypot(ge, gn), 120.0, yaw)
+        cmd = pl.step(uav, _est(t, 0.0, vt * t, 0.0, vt), NO_MEAS)
+        yaw += cmd.heading_rate_rad_s * dt
+        e, n = e + ge * dt, n + gn * dt
+        rng.append(math.hypot(e, n - vt * (t + dt)))
+    return pl, np.array(rng)
+
+
+@pytest.mark.parametrize("wind", [4.0, 8.0, 10.0])
+@pytest.mark.parametrize("target_frac", [0.0, 0.3, 0.5])
+def test_a_fixed_wing_estimates_the_wind_and_its_guard_flies_in_it(wind: float,
+                                                                    target_frac: float) -> None:
+    """The ground velocity less the airspeed along the nose: the wind, low-passed; the
+    band's guard predicts turns in it (the downwind half of a turn is faster). Without it
+    (the guard at the ground speed, as before) a 10 m/s wind with the target at 0.3 v
+    left the band for 9 % of the time (max range 609 m). Without a yaw (the pure
+    simulation) the estimate stays 0."""
+    pl, rng = _fly_in_wind(wind, 0.0, 300.0, target_frac)
+    we, wn = pl.wind
+    assert abs(we - wind) < 0.5 and abs(wn) < 0.5, pl.wind
+    p = FIXEDWING
+    settled = rng[int(60 / 0.05):]
+    assert np.mean((settled >= p.d_min_m) & (settled <= p.d_max_m)) >= 0.99
+    calm = SideVfPlanner(p)
+    calm.step(UavState(0.0, -400.0, 0.0, 0.0, p.cruise_speed_m_s), _est(0.0, 0, 0, 0, 0), NO_MEAS)
+    calm.step(UavState(0.05, -400.0, 0.9, 0.0, p.cruise_speed_m_s), _est(0.05, 0, 0, 0, 0),
+              NO_MEAS)
+    assert calm.wind == (0.0, 0.0)
