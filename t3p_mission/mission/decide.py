@@ -249,9 +249,10 @@ class FollowCheck:
       of its circle where the aircraft is), the commanded change is that of ψ_c. A step
       of ψ_c that u does not explain (more than `step_rad` in one period: entering the
       loiter, or ψ_c pulled back onto its leash) is a new reference that the aircraft
-      needs seconds to turn to: the window starts again, with its grace time (found by
-      the fault campaign: a camera dropout's loiter stepped ψ_c by 57° and the check
-      held an aircraft that was turning to it);
+      needs seconds to turn to: the window starts again, after the grace time plus the
+      turn to it at u_max (found by the fault campaign: a camera dropout's loiter
+      stepped ψ_c by 57°, and a loiter entered 105° off the course on a lossy radio,
+      and the check held aircraft that were turning to them);
     - a multicopter: the mean of |v_setpoint - v| above max(`vel_tolerance_m_s`, half the
       mean commanded speed): it does not fly the velocity.
     `update` returns why it does not follow ("" while it does, or while the window is
@@ -272,6 +273,7 @@ class FollowCheck:
         #: ten times the most a period of 50 ms can turn at a fixed wing's u_max (0.2 rad/s)
         self.step_rad = step_rad
         self._t0 = math.nan
+        self._grace_s = grace_s
         self._prev_hc = math.nan
         self._prev: tuple[float, float] | None = None     # (t, course)
         self._rows: deque[tuple[float, float, float, float]] = deque()
@@ -301,11 +303,12 @@ class FollowCheck:
             d_hc = wrap_pi(heading_cmd_rad - prev_hc)
             if abs(d_hc - turn_cmd) > self.step_rad and (
                     not heading_is_set or abs(d_hc) > self.step_rad):
-                self._restart(t_s)             # a new reference: see the class docstring
+                # a new reference (the class docstring): the grace covers the turn to it
+                self._restart(t_s, abs(wrap_pi(heading_cmd_rad - course_rad)))
                 return ""
             if heading_is_set:
                 turn_cmd = d_hc
-        if t_s - self._t0 < self.grace_s:
+        if t_s - self._t0 < self._grace_s:
             return ""
         if self.fixed_wing:
             row = (t_s, turn_cmd, wrap_pi(course_rad - prev[1]), dt)
@@ -320,7 +323,7 @@ class FollowCheck:
             for i in range(3):
                 self._sum[i] -= old[i + 1]
         span = self._sum[2]
-        if t_s - self._t0 - self.grace_s < self.window_s or span <= 0:
+        if t_s - self._t0 - self._grace_s < self.window_s or span <= 0:
             return ""
         if self.fixed_wing:
             cmd, got = self._sum[0], self._sum[1]
@@ -335,8 +338,12 @@ class FollowCheck:
                     f"setpoint on average (commanded {mean_cmd:.1f} m/s)")
         return ""
 
-    def _restart(self, t_s: float) -> None:
+    def _restart(self, t_s: float, to_turn_rad: float = 0.0) -> None:
+        """The window starts again at `t_s`, after a grace that covers the turn of
+        `to_turn_rad` to the new reference at u_max (the fault campaign: a loiter entered
+        108° off the aircraft's course took 9 s to turn to, and a 2 s grace held it)."""
         self._t0 = t_s
+        self._grace_s = self.grace_s + to_turn_rad / self.u_max_rad_s
         self._rows.clear()
         self._sum = [0.0, 0.0, 0.0, 0.0]
 

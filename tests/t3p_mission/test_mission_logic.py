@@ -521,7 +521,7 @@ def test_follow_check_bound_on_a_straight_flying_fixed_wing(u_cmd, fires) -> Non
         assert fired is None, fired
 
 
-def _loiter_entry_run(obey: bool) -> tuple[float | None, str]:
+def _loiter_entry_run(obey: bool, step_deg: float = 57.0) -> tuple[float | None, str]:
     """A fixed wing tracking (ψ_c integrated from u, on a 0.5 rad leash), then the core's
     loiter: ψ_c set to the circle's tangent, a step of 57° (as the fault campaign's
     camera dropout showed), then turning with the circle; then tracking again. The
@@ -535,7 +535,7 @@ def _loiter_entry_run(obey: bool) -> tuple[float | None, str]:
         loiter = 20.0 <= t < 40.0
         if loiter:
             u = -0.045
-            hc = wrap_pi(hc + math.radians(57.0)) if k == int(20.0 / dt) else \
+            hc = wrap_pi(hc + math.radians(step_deg)) if k == int(20.0 / dt) else \
                 wrap_pi(hc + u * dt)
         else:
             u = -0.19 if t < 20.0 else 0.1
@@ -557,6 +557,11 @@ def test_follow_check_restarts_at_a_step_of_the_commanded_heading() -> None:
     turning to the new heading looked like one that turns on its own, and was held."""
     t, why = _loiter_entry_run(obey=True)
     assert t is None, why
+    # a loiter entered 105-120° off (the fault campaign, a fixed wing on a lossy radio:
+    # 9 s to turn to it, where the grace was 2 s): the grace covers the turn
+    for step in (105.0, 120.0, -150.0):
+        t, why = _loiter_entry_run(obey=True, step_deg=step)
+        assert t is None, (step, why)
     # an aircraft that ignores every setpoint is still caught, in the loiter too
     t, why = _loiter_entry_run(obey=False)
     assert t is not None and "turn" in why, (t, why)
