@@ -70,7 +70,9 @@ async def test_a_link_that_does_not_ask_cannot_fly_on_pxs_radio_defaults(
     link = await link_factory(vehicle.config.port, timeout_s=10.0, rates=None)
     await link.wait_healthy(15.0)                  # no rate judgement without a request
     link.rates = TelemetryRates(window_s=3.0)
-    with pytest.raises(TelemetryRateError, match=r"LOCAL_POSITION_NED arrives at 1\.\d Hz") \
+    # PX4's 1 Hz, counted over a 3 s window: 2 to 4 messages (0.7-1.3 Hz) as arrivals
+    # fall either side of its edges (the suite measured 0.7 once, loaded)
+    with pytest.raises(TelemetryRateError, match=r"LOCAL_POSITION_NED arrives at [01]\.\d Hz") \
             as info:
         await link.verify_rates()
     assert info.value.rates_hz["position_velocity_ned"] == pytest.approx(1.0, abs=0.4)
