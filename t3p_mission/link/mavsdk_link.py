@@ -114,6 +114,7 @@ from t3p_mission.link.types import (
     check_position,
     check_position_velocity_ned,
     decode_param_value,
+    first_detail,
     px4_flight_mode,
     to_link_setpoint,
 )
@@ -184,18 +185,11 @@ _links_watching: weakref.WeakSet[MavsdkLink] = weakref.WeakSet()
 
 
 def _watch_remotes(message: str) -> None:
-    new = _NEW_REMOTE.search(message)
-    gone = None if new else _GONE_REMOTE.search(message)
-    if new is None and gone is None:
-        return
+    m = _NEW_REMOTE.search(message) or _GONE_REMOTE.search(message)
     links = list(_links_watching)
-    if len(links) != 1:
+    if m is None or len(links) != 1:
         return
-    if new is not None:
-        links[0]._remote_line(f"{new[1]}:{new[2]}", int(new[3]))
-    else:
-        assert gone is not None
-        links[0]._remote_line(f"{gone[1]}:{gone[2]}", None)
+    links[0]._remote_line(f"{m[1]}:{m[2]}", int(m[3]) if m.re is _NEW_REMOTE else None)
 
 
 def _forward_mavsdk_log(level: Any, message: str, file: str | None, line: int) -> bool:
@@ -361,10 +355,8 @@ class MavsdkLink:
         self._tel_queues: set[asyncio.Queue[Telemetry | None]] = set()
         self._event_queues: set[asyncio.Queue[LinkEvent | None]] = set()
         self.event_log: list[LinkEvent] = []
-        #: the UDP senders seen with the link's system id (MAVSDK's log lines), and the
-        #: first DUPLICATE_SYSTEM's detail (None: one sender)
+        #: the UDP senders seen with the link's system id (MAVSDK's log lines)
         self._senders: set[str] = set()
-        self.duplicate_system: str | None = None
         self.setpoints_sent = 0
         self.offboard_attempts = 0
         self.gimbal_setpoints_sent = 0
@@ -470,9 +462,12 @@ class MavsdkLink:
                   f"{', '.join(others)}): two vehicles with one MAV_SYS_ID are merged "
                   "into one by MAVSDK, and every command goes to both; give each its own "
                   "MAV_SYS_ID")
-        if self.duplicate_system is None:
-            self.duplicate_system = detail
         self._emit(EventKind.DUPLICATE_SYSTEM, detail)
+
+    @property
+    def duplicate_system(self) -> str | None:
+        """The first DUPLICATE_SYSTEM's detail (None: one sender seen)."""
+        return first_detail(self.event_log, EventKind.DUPLICATE_SYSTEM)
 
     async def _request_rates(self, r: TelemetryRates) -> None:
         """Ask for the mission's rates (MAVSDK's set_rate_* send

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 from planner.errors import BadInputError
@@ -320,6 +321,12 @@ class LinkEvent:
     detail: str = ""
     #: PARAM_CHANGED: (name, new value)
     param: tuple[str, float] | None = None
+
+
+def first_detail(events: Iterable[LinkEvent], kind: EventKind) -> str | None:
+    """The detail of the first event of `kind` in `events` (a link's `event_log`), or
+    None when there is none."""
+    return next((ev.detail for ev in events if ev.kind == kind), None)
 
 
 @dataclass(frozen=True, slots=True)

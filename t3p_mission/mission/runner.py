@@ -46,7 +46,14 @@ from t3p_mission.clock import Clock
 from t3p_mission.config import MissionConfig
 from t3p_mission.link.base import DroneLink
 from t3p_mission.link.errors import LinkError, OffboardInactiveError
-from t3p_mission.link.types import EventKind, FlightMode, LinkState, OffboardState, Telemetry
+from t3p_mission.link.types import (
+    EventKind,
+    FlightMode,
+    LinkState,
+    OffboardState,
+    Telemetry,
+    first_detail,
+)
 from t3p_mission.mission.camera import Capture, CameraPipeline, pose_of
 from t3p_mission.mission.decide import (
     TAKEN_OVER_MODES,
@@ -431,10 +438,7 @@ class Mission:
     def _duplicate_seen(self) -> str | None:
         """The first DUPLICATE_SYSTEM the link reported, if any (also one from before the
         flight: the link may have been connected before)."""
-        for ev in self.link.event_log:
-            if ev.kind == EventKind.DUPLICATE_SYSTEM:
-                return ev.detail
-        return None
+        return first_detail(self.link.event_log, EventKind.DUPLICATE_SYSTEM)
 
     async def _fly(self) -> None:
         if (dup := self._duplicate_seen()) is not None:   # it came during the climb
