@@ -1350,9 +1350,17 @@ class SimVehicle:
 
     # ---- commands
 
+    @staticmethod
+    def _lose(table: dict[int, int], command: int) -> bool:
+        """One of `command`'s losses in `table` (lose_commands, lose_acks) taken, if any
+        is left."""
+        if table.get(command, 0) <= 0:
+            return False
+        table[command] -= 1
+        return True
+
     def _ack(self, msg: M.MAVLink_message, command: int, result: int) -> None:
-        if self._acks_to_lose.get(command, 0) > 0:
-            self._acks_to_lose[command] -= 1
+        if self._lose(self._acks_to_lose, command):
             self.acks_lost += 1
             return
         ack = self._mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(),
@@ -1361,8 +1369,7 @@ class SimVehicle:
 
     def _on_command(self, msg: M.MAVLink_message) -> None:
         cmd = msg.command
-        if self._commands_to_lose.get(cmd, 0) > 0:
-            self._commands_to_lose[cmd] -= 1
+        if self._lose(self._commands_to_lose, cmd):
             self.commands_lost += 1
             log.info("vehicle %d command %d lost (fault)", self.config.system_id, cmd)
             return

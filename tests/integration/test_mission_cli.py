@@ -61,6 +61,14 @@ def _reap(p: subprocess.Popen[str]) -> None:
             s.close()
 
 
+def _finish(p: subprocess.Popen[str], timeout_s: float) -> tuple[str, str]:
+    """The process's stdout and stderr once it exits (within `timeout_s`); reaped."""
+    try:
+        return p.communicate(timeout=timeout_s)
+    finally:
+        _reap(p)
+
+
 @pytest.mark.timeout(90)
 def test_sigint_in_flight_exits_0_within_2s_holding(tmp_path: Path) -> None:
     p = _spawn(tmp_path, "--duration", "60")
@@ -138,10 +146,7 @@ def test_fly_engages_a_fixed_wing_sim_vehicle_in_the_air(tmp_path: Path,
     veh = sim_vehicle_process(port, "--profile", "fixedwing", "--gimbal")
     p = _spawn(tmp_path, "--connect", f"udpin://127.0.0.1:{port}", "--camera", "synthetic",
                "--scenario", "straight", "--profile", "fixedwing", "--duration", "20")
-    try:
-        out, err = p.communicate(timeout=100)
-    finally:
-        _reap(p)
+    out, err = _finish(p, 100)
     assert p.returncode == 0, err[-2000:]
     s = json.loads(out)
     assert veh.poll() is None
@@ -165,10 +170,7 @@ def test_synthetic_camera_against_a_vehicle_the_app_did_not_start(
     veh = sim_vehicle_process(port)
     p = _spawn(tmp_path, "--connect", f"udpin://127.0.0.1:{port}", "--camera", "synthetic",
                "--scenario", "straight", "--duration", "8")
-    try:
-        out, err = p.communicate(timeout=50)
-    finally:
-        _reap(p)
+    out, err = _finish(p, 50)
     assert p.returncode == 0, err[-2000:]
     s = json.loads(out)
     assert veh.poll() is None, "the vehicle process must outlive the app"
@@ -252,10 +254,7 @@ def test_two_vehicles_with_one_system_id_refuse_the_flight(tmp_path: Path,
     sim_vehicle_process(port)
     sim_vehicle_process(port)
     p = _spawn(tmp_path, "--connect", f"udpin://127.0.0.1:{port}", "--duration", "5")
-    try:
-        out, err = p.communicate(timeout=60)
-    finally:
-        _reap(p)
+    out, err = _finish(p, 60)
     assert p.returncode == 2, err[-2000:]
     errors = [ln for ln in err.splitlines() if ln.startswith("error:")]
     assert len(errors) == 1 and "two vehicles with one system id" in errors[0], err[-2000:]
@@ -269,10 +268,7 @@ def test_two_vehicles_with_one_system_id_refuse_the_flight(tmp_path: Path,
     sim_vehicle_process(port2, "--system-id", "2")
     p = _spawn(tmp_path, "--connect", f"udpin://127.0.0.1:{port2}", "--system-id", "2",
                "--scenario", "straight", "--duration", "5")
-    try:
-        out, err = p.communicate(timeout=60)
-    finally:
-        _reap(p)
+    out, err = _finish(p, 60)
     assert p.returncode == 0, err[-2000:]
     s = json.loads(out)
     assert s["duplicate_system"] is None and s["end_reason"] == "duration reached", s
