@@ -71,7 +71,6 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import replace
 
 from planner.api import Command, Measurement, PlannerStatus, TargetEstimate
 from planner.errors import ConfigError
@@ -169,10 +168,17 @@ class AcsVfPlanner:
         return self._lgvf.direction
 
     def _est_ok(self, uav: UavState, est: TargetEstimate) -> bool:
-        return est.valid and all(math.isfinite(z) for z in (
-            uav.t_s, uav.east_m, uav.north_m, uav.heading_rad, uav.speed_m_s,
-            est.t_s, est.east_m, est.north_m, est.vel_east_m_s, est.vel_north_m_s)) \
-            and abs(uav.east_m - est.east_m) < 1e12 and abs(uav.north_m - est.north_m) < 1e12 \
+        if not est.valid:
+            return False
+        isf = math.isfinite
+        # one sum is finite exactly when every term is, unless finite terms overflow it
+        if not isf(uav.t_s + uav.east_m + uav.north_m + uav.heading_rad + uav.speed_m_s
+                   + est.t_s + est.east_m + est.north_m + est.vel_east_m_s
+                   + est.vel_north_m_s) and not all(isf(z) for z in (
+                uav.t_s, uav.east_m, uav.north_m, uav.heading_rad, uav.speed_m_s,
+                est.t_s, est.east_m, est.north_m, est.vel_east_m_s, est.vel_north_m_s)):
+            return False
+        return abs(uav.east_m - est.east_m) < 1e12 and abs(uav.north_m - est.north_m) < 1e12 \
             and abs(est.vel_east_m_s) < 1e6 and abs(est.vel_north_m_s) < 1e6
 
     def step(self, uav: UavState, estimate: TargetEstimate,
@@ -243,8 +249,8 @@ class AcsVfPlanner:
                     self._moving_radius = False
             self._lgvf.standoff_radius_m = self.radius_m
 
-        est = replace(estimate, vel_east_m_s=self._vf[0], vel_north_m_s=self._vf[1])
-        cmd = self._lgvf.step(uav, est, measurement)
+        # Frew's step on the low-passed target velocity (every input checked finite above)
+        cmd = self._lgvf._steer(uav, estimate, measurement, True, self._vf[0], self._vf[1])
         u_max = p.u_max_rad_s
         u = cmd.heading_rate_rad_s
         if not math.isfinite(u):

@@ -203,21 +203,37 @@ class LgvfPlanner:
 
     def step(self, uav: UavState, estimate: TargetEstimate,
              measurement: Measurement) -> Command:
+        isf = math.isfinite
+        # one sum is finite exactly when every term is, unless finite terms overflow it:
+        # only then are they checked one by one
+        uav_ok = isf(uav.t_s + uav.east_m + uav.north_m + uav.heading_rad
+                     + uav.speed_m_s) or all(isf(z) for z in (
+                         uav.t_s, uav.east_m, uav.north_m, uav.heading_rad, uav.speed_m_s))
+        est_ok = estimate.valid and (isf(
+            estimate.t_s + estimate.east_m + estimate.north_m + estimate.vel_east_m_s
+            + estimate.vel_north_m_s) or all(isf(z) for z in (
+                estimate.t_s, estimate.east_m, estimate.north_m,
+                estimate.vel_east_m_s, estimate.vel_north_m_s)))
+        return self._steer(uav, estimate, measurement, uav_ok and est_ok,
+                           estimate.vel_east_m_s, estimate.vel_north_m_s)
+
+    def _steer(self, uav: UavState, estimate: TargetEstimate, measurement: Measurement,
+               ok: bool, vte: float, vtn: float) -> Command:
+        """The step, once `ok` says the UAV state and the estimate are finite, with the
+        target velocity (vte, vtn) used in place of the estimate's (acs-vf passes its
+        low-passed one)."""
         p = self.profile
         u_max = p.u_max_rad_s
-        uav_ok = all(math.isfinite(z) for z in
-                     (uav.t_s, uav.east_m, uav.north_m, uav.heading_rad, uav.speed_m_s))
         t_s = uav.t_s if math.isfinite(uav.t_s) else estimate.t_s
-        est_ok = estimate.valid and all(math.isfinite(z) for z in (
-            estimate.t_s, estimate.east_m, estimate.north_m,
-            estimate.vel_east_m_s, estimate.vel_north_m_s))
-        if uav_ok and est_ok:
+        if ok:
             # absurd (finite) values can still overflow: treat them as no estimate
             dt = uav.t_s - estimate.t_s
-            tgt = estimate.predict(dt if dt > 0.0 else 0.0)
-            est_ok = math.isfinite(math.hypot(uav.east_m - tgt.east_m,
-                                              uav.north_m - tgt.north_m))
-        if not (uav_ok and est_ok):
+            if dt < 0.0:
+                dt = 0.0
+            tgt_e = estimate.east_m + vte * dt
+            tgt_n = estimate.north_m + vtn * dt
+            ok = math.isfinite(math.hypot(uav.east_m - tgt_e, uav.north_m - tgt_n))
+        if not ok:
             # no target (or no own state): hold the heading
             yaw = measurement.bearing_rad if measurement.valid else math.nan
             self._status = PlannerStatus(mode="acquire", circles_planned=self._circles,
@@ -229,10 +245,9 @@ class LgvfPlanner:
 
         # the estimate was brought to the UAV's time above (constant velocity, never
         # extrapolated backwards)
-        vte, vtn = estimate.vel_east_m_s, estimate.vel_north_m_s
         v_cmd = self._speed_command(math.hypot(vte, vtn))
-        x = uav.east_m - tgt.east_m
-        y = uav.north_m - tgt.north_m
+        x = uav.east_m - tgt_e
+        y = uav.north_m - tgt_n
         r = math.hypot(x, y)
         rel_ve = uav.speed_m_s * math.sin(uav.heading_rad) - vte
         rel_vn = uav.speed_m_s * math.cos(uav.heading_rad) - vtn
@@ -248,8 +263,7 @@ class LgvfPlanner:
         u = clamp(psi_d_dot + self.heading_gain_1_s * wrap_pi(psi_d - uav.heading_rad),
                   -u_max, u_max)
         self._circles = 1
-        circle = Circle(Point2(tgt.east_m, tgt.north_m), self.standoff_radius_m,
-                        self.direction) if tgt.is_finite() else None
+        circle = Circle(Point2(tgt_e, tgt_n), self.standoff_radius_m, self.direction)
         self._status = PlannerStatus(mode="standoff", circles_planned=1, transfers_flown=0,
                                      cross_track_m=r - self.standoff_radius_m, circle=circle)
         # camera yaw: bearing to the (predicted) target, eq. (3)
