@@ -64,21 +64,37 @@ class ArucoDetector:
 
     roi_scale: search window after a hit, in marker box sizes (3: the marker may move a
       full box size between frames); 0 disables the window search.
-    min_side_px: OpenCV's smallest marker perimeter rate is set so that markers down to
-      this side length are searched (smaller ones cannot be decoded reliably).
+    roi_min_perimeter_frac: in the window, only candidates whose perimeter is at least
+      this fraction of the last hit's box perimeter are examined (0.3: the marker cannot
+      shrink to a third between frames). OpenCV's own floor is 3 % of the image's larger
+      side, which in a 150 px window is a 5 px perimeter: every speck of a textured
+      ground is then a candidate, and the window search took 8 ms where it takes 1 ms
+      with the floor (measured on the synthetic camera's frames, one thread). The
+      full-frame search keeps OpenCV's floor.
     """
 
     name = "aruco"
 
     def __init__(self, dictionary: str = "DICT_4X4_50", marker_id: int | None = 0, *,
-                 roi_scale: float = 3.0, subpixel: bool = True) -> None:
+                 roi_scale: float = 3.0, subpixel: bool = True,
+                 roi_min_perimeter_frac: float = 0.3) -> None:
         value = getattr(cv2.aruco, dictionary, None)
         if not dictionary.startswith("DICT_") or not isinstance(value, int):
             raise BadInputError(f"unknown ArUco dictionary {dictionary!r} (e.g. DICT_4X4_50)")
-        params = cv2.aruco.DetectorParameters()
-        if subpixel:
-            params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        def make_params():
+            params = cv2.aruco.DetectorParameters()
+            if subpixel:
+                params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+            return params
+
+        params = make_params()
         self._det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(value), params)
+        self._min_perimeter_rate0 = params.minMarkerPerimeterRate
+        # the window's detector: the same parameters, its perimeter floor set per search
+        self._roi_params = make_params()
+        self._roi_det = cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(value),
+                                                self._roi_params)
+        self.roi_min_perimeter_frac = roi_min_perimeter_frac
         self.dictionary = dictionary
         self.marker_id = marker_id
         self.roi_scale = roi_scale
@@ -89,8 +105,16 @@ class ArucoDetector:
         self._last_box = None
         self.last_corners = None
 
-    def _find(self, gray: np.ndarray, ox: int, oy: int) -> tuple[np.ndarray, int] | None:
-        corners, ids, _ = self._det.detectMarkers(gray)
+    def _find(self, gray: np.ndarray, ox: int, oy: int,
+              min_perimeter_px: float = 0.0) -> tuple[np.ndarray, int] | None:
+        det = self._det
+        if min_perimeter_px > 0.0:
+            # OpenCV's floor is a rate of the image's larger side
+            self._roi_params.minMarkerPerimeterRate = max(
+                self._min_perimeter_rate0, min_perimeter_px / max(gray.shape))
+            self._roi_det.setDetectorParameters(self._roi_params)
+            det = self._roi_det
+        corners, ids, _ = det.detectMarkers(gray)
         if ids is None or len(ids) == 0:
             return None
         best = None
@@ -118,7 +142,8 @@ class ArucoDetector:
                 x0, y0 = max(int(cx - half), 0), max(int(cy - half), 0)
                 x1, y1 = min(int(cx + half) + 1, gray.shape[1]), min(int(cy + half) + 1, gray.shape[0])
                 if x1 - x0 >= 16 and y1 - y0 >= 16:
-                    hit = self._find(gray[y0:y1, x0:x1], x0, y0)
+                    hit = self._find(gray[y0:y1, x0:x1], x0, y0,
+                                     self.roi_min_perimeter_frac * 2.0 * (w + h))
             if hit is None:
                 hit = self._find(gray, 0, 0)
         except cv2.error as exc:
