@@ -100,6 +100,10 @@ class CameraSection:
     fps: float = _f(20.0, lo=1.0, hi=240.0)
     #: a read that takes longer is a missed frame
     frame_timeout_s: float = _f(1.0, lo=0.01, hi=30.0, lo_open=True)
+    #: the synthetic camera's exposure-to-delivery time (s), as a real camera's readout
+    #: and transfer take a nearly constant time: a frame rendered sooner is handed over
+    #: then, a later one when rendered; at most 0.6 of a frame period; 0: when rendered
+    synthetic_latency_s: float = _f(0.03, lo=0.0, hi=1.0)
     mount: MountSection = field(default_factory=MountSection)
 
 

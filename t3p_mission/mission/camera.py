@@ -45,6 +45,12 @@ class Capture:
     image: object = None
 
 
+#: A triggered frame is exposed this fraction of a period (plus the camera's latency)
+#: before the control period it should make: the frame's processing (about 2 ms of the
+#: 50 ms period) must be done before the control tick would step without it.
+TRIGGER_LEAD_FRAC = 0.1
+
+
 def p95(xs) -> float:
     """The 95th percentile by nearest rank (no interpolation) of a non-empty series."""
     s = sorted(xs)
@@ -110,13 +116,22 @@ class CameraPipeline:
         return p95(self._pipeline_s)
 
     async def run(self, pool: concurrent.futures.ThreadPoolExecutor,
-                  on_capture: Callable[[Capture], Awaitable[None]]) -> None:
-        """Capture until cancelled; every capture goes to `on_capture` at once."""
+                  on_capture: Callable[[Capture], Awaitable[None]],
+                  first_step_s: float | None = None) -> None:
+        """Capture until cancelled; every capture goes to `on_capture` at once.
+
+        first_step_s (triggered only): the time of the control period the first frame
+        should make; it is exposed the camera's latency and TRIGGER_LEAD_FRAC of a period
+        before it, so that the setpoints made from frames continue the control tick's
+        without a short interval at the hand-over from the one to the other."""
         loop = asyncio.get_running_loop()
         frame_dt = 1.0 / self.fps
         pending: asyncio.Future | None = None
         me = asyncio.current_task()
         t_next = self.clock.now()
+        if self.triggered and first_step_s is not None:
+            t_next = (first_step_s - frame_dt - getattr(self.camera, "latency_s", 0.0)
+                      - TRIGGER_LEAD_FRAC * frame_dt)
         while True:
             if me is not None and me.cancelling():     # never outlive the TaskGroup
                 raise asyncio.CancelledError
@@ -127,7 +142,7 @@ class CameraPipeline:
                 if now - t_next > frame_dt:
                     t_next = now
                 await self.clock.sleep(t_next - now)
-                self.camera.trigger()
+                self.camera.trigger(t_next)
             if pending is None or pending.done():
                 pending = loop.run_in_executor(pool, self.capture_blocking)
                 # a capture this task no longer waits for (it timed out, or the task was

@@ -220,7 +220,9 @@ async def run_flight(spec: FlightSpec) -> dict:
                     return holder[0].mount
             camera = SceneCamera(renderer, scene, pose_source, render_mount,
                                  clock=clock, fps=cfg.camera.fps,
-                                 triggered=abs(cfg.camera.fps * cfg.dt_s - 1.0) < 1e-6)
+                                 triggered=abs(cfg.camera.fps * cfg.dt_s - 1.0) < 1e-6,
+                                 latency_s=min(cfg.camera.synthetic_latency_s,
+                                               0.6 / cfg.camera.fps))
             camera.open()
         else:
             from vision.sources import open_source

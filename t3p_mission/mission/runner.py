@@ -457,9 +457,11 @@ class Mission:
         self._last_sent = out
         self._offboard_started = True
         # the flight's duration counts from here: the link streams the first setpoint
-        # for about a second before the switch, as PX4 wants
+        # for about a second before the switch, as PX4 wants; the control tick continues
+        # that stream a period later
         self._watch = Watch(self.clock.now())
-        self.link_stats.sent(self.clock.now(), None, None)
+        self._last_step_s = self.clock.now()
+        self.link_stats.sent(self._last_step_s, None, None)
         self.sm.go(self.clock.now(), S.ACQUIRE, "offboard started, looking for the target")
         if self.scene is not None:
             self.scene.start_motion(self.clock.now())
@@ -471,7 +473,8 @@ class Mission:
                 tg.create_task(self._events_task(), name="mission-events")
                 tg.create_task(self._status_task(), name="mission-status")
                 if self.pipeline is not None:
-                    tg.create_task(self.pipeline.run(pool, self._on_capture),
+                    tg.create_task(self.pipeline.run(pool, self._on_capture,
+                                                     self._last_step_s + self.config.dt_s),
                                    name="mission-camera")
                 if self.config.camera.mount.gimbal:
                     tg.create_task(self._gimbal_task(), name="mission-gimbal")

@@ -93,7 +93,12 @@ class SceneCamera:
     (absolute schedule on `clock`), or at each `trigger()` (`triggered=True`, like a
     machine-vision camera's trigger input), into a one-frame buffer; `read()` hands over the newest
     frame not handed over before, waiting up to `wait_s` for one, else a TIMEOUT NoFrame.
-    Without `clock` (tests), `read()` renders on the spot. The snapshot of the frame last
+    Without `clock` (tests), `read()` renders on the spot. `latency_s` is the camera's
+    exposure-to-delivery time (a real camera's readout and transfer, nearly constant): a
+    frame rendered sooner is handed over at its exposure time plus `latency_s`, so that
+    frames come at the camera's rate whatever the renderer's own time on this machine;
+    a frame rendered later is handed over when done (0: always when done). The snapshot
+    of the frame last
     handed over is `last_snapshot` (its mount is the one the projector must use); a frame's
     `t_s` is its exposure time (the scene's time), so its age at hand-over is the
     camera's latency.
@@ -102,8 +107,9 @@ class SceneCamera:
     def __init__(self, renderer, scene: SimScene, pose_source: PoseSource,
                  mount: Callable[[], CameraMount], source_id: str = "synthetic", *,
                  clock=None, fps: float = 20.0, wait_s: float | None = None,
-                 triggered: bool = False) -> None:
+                 triggered: bool = False, latency_s: float = 0.0) -> None:
         self.renderer = renderer
+        self.latency_s = max(0.0, float(latency_s))
         self.scene = scene
         self._pose_source = pose_source
         self._mount = mount
@@ -124,6 +130,7 @@ class SceneCamera:
         #: of on the fps schedule
         self.triggered = triggered
         self._trigger = threading.Event()
+        self._t_trigger = math.nan     # the exposure time a trigger asked for
 
     def open(self) -> None:
         self._open = True
@@ -164,6 +171,9 @@ class SceneCamera:
                 elif delay < -period:      # fell behind: do not try to catch up
                     t_next = clock.now()
             t0 = _time.perf_counter()
+            t_exposed = clock.now()
+            if self.triggered and self._t_trigger <= t_exposed:
+                t_exposed = self._t_trigger     # the schedule, not this thread's wake-up
             try:
                 got = self._render()
             except Exception:  # noqa: BLE001 - a broken frame is a missed frame
@@ -171,12 +181,18 @@ class SceneCamera:
             if len(self.render_s) < 100_000:
                 self.render_s.append(_time.perf_counter() - t0)
             if got is not None:
+                # hand over at exposure + latency, on this camera's clock
+                wait = t_exposed + self.latency_s - clock.now()
+                if wait > 0.0 and self.latency_s > 0.0 and self._stop.wait(wait):
+                    return
                 with self._cond:
                     self._latest = got
                     self._cond.notify_all()
 
-    def trigger(self) -> None:
-        """Expose a frame now (triggered mode)."""
+    def trigger(self, t_s: float | None = None) -> None:
+        """Expose a frame now (triggered mode); `t_s`: the time on the camera's clock the
+        trigger was scheduled for (the hand-over is timed from it; default now)."""
+        self._t_trigger = math.nan if t_s is None else t_s
         self._trigger.set()
 
     def read(self):

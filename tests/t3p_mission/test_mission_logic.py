@@ -852,3 +852,77 @@ async def test_a_capture_failing_after_the_pipeline_stopped_is_retrieved() -> No
         pool.shutdown(wait=True)
         loop.set_exception_handler(None)
     assert not seen, [c.get("message") for c in seen]
+
+
+# --- the camera's timing -------------------------------------------------------------------
+
+def test_triggered_scene_camera_hands_over_at_its_latency() -> None:
+    """A frame rendered sooner waits for exposure + latency_s (the schedule's time when the
+    trigger gives one), as a real camera's readout and transfer take a steady time."""
+    from t3p_mission.clock import WallClock
+
+    clock = WallClock()
+    _, _, cam, _, _ = _camera(False, clock=clock)
+    cam.latency_s = 0.12                   # well above a 640x480 render here (about 20 ms)
+    cam.wait_s = 1.0
+    cam.open()
+    try:
+        for scheduled_ago in (0.0, 0.05):
+            t0 = clock.now()
+            cam.trigger(t0 - scheduled_ago if scheduled_ago else None)
+            f = cam.read()
+            t1 = clock.now()
+            assert isinstance(f, Frame)
+            due = t0 - scheduled_ago + 0.12
+            assert t1 >= due - 2e-3, (t1 - t0, scheduled_ago)
+            assert t1 < due + 0.5, (t1 - t0, scheduled_ago)
+    finally:
+        cam.close()
+
+
+async def test_the_first_triggered_frame_continues_the_control_tick() -> None:
+    """Exposed the camera's latency and a tenth of a period before the control period it
+    should make, so its setpoint does not follow the tick's a few ms later."""
+    import concurrent.futures
+
+    from t3p_mission.mission.camera import TRIGGER_LEAD_FRAC, CameraPipeline
+    from vision.types import Detection
+
+    clock = SimClock(10.0)
+    triggers: list[tuple[float, float]] = []
+
+    class Cam:
+        triggered = True
+        latency_s = 0.03
+
+        def trigger(self, t_s=None):
+            triggers.append((clock.now(), t_s))
+
+        def read(self):
+            return Frame(clock.now(), np.zeros((8, 8, 3), np.uint8), "cam", len(triggers))
+
+    class Obs:
+        class detector:  # noqa: N801 - the observer's attribute
+            @staticmethod
+            def detect(frame):
+                return Detection.none(frame.t_s, "nothing (test)", "test")
+
+    class Enough(Exception):
+        pass
+
+    async def on_capture(cap):
+        if len(triggers) >= 3:
+            raise Enough
+
+    pipe = CameraPipeline(Cam(), Obs(), clock, pose_at=lambda t: None, mount=lambda: None,
+                          fps=20.0, frame_timeout_s=1.0, triggered=True)
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=1)
+    try:
+        with pytest.raises(Enough):
+            await pipe.run(pool, on_capture, first_step_s=10.05)
+    finally:
+        pool.shutdown(wait=True)
+    first = 10.05 - 0.03 - TRIGGER_LEAD_FRAC * 0.05
+    assert [t for t, _ in triggers] == pytest.approx([first, first + 0.05, first + 0.1])
+    assert [s for _, s in triggers] == pytest.approx([first, first + 0.05, first + 0.1])
+
