@@ -173,7 +173,9 @@ def summary_lines(s: dict) -> list[str]:
         f"  camera           {s['frames']} frames, {s['detections']} detections, "
         f"{s['measurements_used']} measurements used",
         f"  setpoints        {s['setpoints_sent']} at {s['setpoint_rate_hz']:.2f} Hz, jitter "
-        f"{_fmt(s['setpoint_jitter_ms'], '.2f')} ms (interval p99 {_fmt(s['setpoint_interval_p99_ms'])} ms)",
+        f"{_fmt(s['setpoint_jitter_ms'], '.2f')} ms, "
+        f"{_fmt(s.get('setpoint_jitter_paced_ms', math.nan), '.2f')} ms from frame to frame "
+        f"while tracking (interval p99 {_fmt(s['setpoint_interval_p99_ms'])} ms)",
         f"  frame->setpoint  median {_fmt(s['latency_ms_median'])} ms, p99 "
         f"{_fmt(s['latency_ms_p99'])} ms (from exposure: median "
         f"{_fmt(s['latency_from_exposure_ms_median'])}, p99 {_fmt(s['latency_from_exposure_ms_p99'])} ms)",

@@ -76,6 +76,10 @@ from vision.observer import TargetObserver
 log = logging.getLogger(__name__)
 S = MissionState
 
+#: The paced setpoint jitter (mission.stats.LinkStats) counts from this long after the
+#: target was (re)acquired: the frames before were searched whole, not in a window.
+PACED_AFTER_S = 1.0
+
 
 class PreflightRefused(Exception):
     """The vehicle's parameters refuse the flight (mission.preflight); nothing was
@@ -526,11 +530,14 @@ class Mission:
                 await self.link.send_setpoint(out.setpoint)
             except OffboardInactiveError:
                 return          # the next period's vehicle check says why
+            t_sent = self.clock.now()      # the setpoint's time (the gimbal's comes after)
             self._last_sent = out
             await self._point_gimbal(out)
             used = cap if (cap is not None and meas.valid) else None
-            self.link_stats.sent(self.clock.now(), used.t_delivered_s if used else None,
-                                 used.t_exposure_s if used else None)
+            self.link_stats.sent(t_sent, used.t_delivered_s if used else None,
+                                 used.t_exposure_s if used else None,
+                                 paced=cap is not None and self.sm.state is S.TRACK
+                                 and self.sm.time_in_state(t) >= PACED_AFTER_S)
         finally:
             self._stepping = False
 

@@ -73,19 +73,33 @@ class Traces:
 
 @dataclass(slots=True)
 class LinkStats:
-    """Setpoints sent, their intervals, and the latency of those made from a frame."""
+    """Setpoints sent, their intervals, and the latency of those made from a frame.
+
+    Two jitters (standard deviations of the send interval): over the whole flight, and
+    `paced`: between setpoints made from consecutive camera frames while tracking (from
+    a second after the target was acquired), the stream's steady timing. The whole flight's also holds the start (the control tick's
+    setpoints before the first frame, then a first frame searched whole, about 20 ms
+    where a tracked one takes 2) and every missed frame (the tick's setpoint half a
+    period late); the interval p99 is over the whole flight too."""
 
     setpoints_sent: int = 0
     intervals_s: array = field(default_factory=_floats)
+    paced_intervals_s: array = field(default_factory=_floats)
     latency_delivered_ms: array = field(default_factory=_floats)
     latency_exposure_ms: array = field(default_factory=_floats)
     last_send_s: float = math.nan
+    last_paced: bool = False
 
-    def sent(self, now_s: float, t_delivered_s: float | None, t_exposure_s: float | None) -> None:
+    def sent(self, now_s: float, t_delivered_s: float | None, t_exposure_s: float | None,
+             paced: bool = False) -> None:
+        """One setpoint sent at `now_s`; `paced`: made from a camera frame while tracking."""
         self.setpoints_sent += 1
         if math.isfinite(self.last_send_s) and len(self.intervals_s) < MAX_SAMPLES:
             self.intervals_s.append(now_s - self.last_send_s)
+            if paced and self.last_paced:
+                self.paced_intervals_s.append(now_s - self.last_send_s)
         self.last_send_s = now_s
+        self.last_paced = paced
         if t_delivered_s is not None and len(self.latency_delivered_ms) < MAX_SAMPLES:
             self.latency_delivered_ms.append(1e3 * (now_s - t_delivered_s))
             self.latency_exposure_ms.append(1e3 * (now_s - (t_exposure_s or t_delivered_s)))
@@ -101,6 +115,8 @@ class LinkStats:
             "setpoints_sent": self.setpoints_sent,
             "setpoint_rate_hz": self.rate_hz(),
             "setpoint_jitter_ms": (1e3 * statistics.pstdev(iv)) if len(iv) > 1 else math.nan,
+            "setpoint_jitter_paced_ms": (1e3 * statistics.pstdev(self.paced_intervals_s)
+                                         if len(self.paced_intervals_s) > 1 else math.nan),
             "setpoint_interval_p99_ms": pct(iv, 99, 1e3),
             "latency_ms_median": pct(lat_d, 50),
             "latency_ms_p99": pct(lat_d, 99),

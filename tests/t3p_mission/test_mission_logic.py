@@ -926,3 +926,17 @@ async def test_the_first_triggered_frame_continues_the_control_tick() -> None:
     assert [t for t, _ in triggers] == pytest.approx([first, first + 0.05, first + 0.1])
     assert [s for _, s in triggers] == pytest.approx([first, first + 0.05, first + 0.1])
 
+
+def test_paced_jitter_counts_only_frame_to_frame_intervals() -> None:
+    from t3p_mission.mission.stats import LinkStats
+
+    st = LinkStats()
+    # a tick, two frames 50 ms apart, a missed frame (the tick 75 ms later), two frames
+    for t, paced in ((0.0, False), (0.03, True), (0.08, True), (0.155, False),
+                     (0.18, True), (0.23, True)):
+        st.sent(t, None, None, paced=paced)
+    f = st.figures()
+    assert list(st.paced_intervals_s) == pytest.approx([0.05, 0.05])
+    assert f["setpoint_jitter_paced_ms"] == pytest.approx(0.0, abs=1e-9)
+    assert f["setpoint_jitter_ms"] > 15.0
+    assert f["setpoints_sent"] == 6

@@ -5,7 +5,8 @@ the real MAVSDK, the synthetic camera through the real ArUco detector), measurin
   moment the setpoint computed from that frame's measurement goes to the link (median,
   p99 ms) — the app's own latency; and the same from the frame's exposure time, which
   adds the simulated camera's rendering (a real camera's exposure-to-delivery delay);
-- setpoint rate (Hz) and jitter (standard deviation of the send interval, ms; and its p99);
+- setpoint rate (Hz) and jitter (standard deviation of the send interval, ms; and its p99),
+  over the flight and from frame to frame while tracking (mission.stats.LinkStats);
 - the synthetic camera's render time (median, p99 ms), for reading the above.
 
 `run_mission_bench(duration_s)` returns a JSON-ready dict (the `bench` command's section).
@@ -54,6 +55,7 @@ def run_mission_bench(duration_s: float = 20.0) -> dict:
         "latency_from_exposure_ms_p99": summary["latency_from_exposure_ms_p99"],
         "setpoint_rate_hz": summary["setpoint_rate_hz"],
         "setpoint_jitter_ms": summary["setpoint_jitter_ms"],
+        "setpoint_jitter_paced_ms": summary["setpoint_jitter_paced_ms"],
         "setpoint_interval_p99_ms": summary["setpoint_interval_p99_ms"],
         "render_ms_median": statistics.median(render_ms) if render_ms else math.nan,
         "render_ms_p99": pct(render_ms, 99),
