@@ -80,6 +80,26 @@ class MavProxy:
             if m:
                 return m
 
+    def expect_all(self, *patterns: str, timeout_s: float = 10.0) -> None:
+        """Every pattern, in any order: MAVProxy prints a message as it arrives, so the
+        vehicle's STATUSTEXT may come before or after the COMMAND_ACK it follows."""
+        left = [re.compile(p) for p in patterns]
+        deadline = time.monotonic() + timeout_s
+        while left:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                tail = "\n".join(self.lines[-25:])
+                raise AssertionError(f"MAVProxy did not say {[r.pattern for r in left]!r} "
+                                     f"in {timeout_s} s; its last lines:\n{tail}")
+            try:
+                line = self._q.get(timeout=min(remaining, 0.2))
+            except queue.Empty:
+                if self.proc.poll() is not None:
+                    raise AssertionError(f"MAVProxy exited ({self.proc.returncode}):\n"
+                                         + "\n".join(self.lines[-25:])) from None
+                continue
+            left = [r for r in left if not r.search(line)]
+
     def close(self) -> None:
         if self.proc.poll() is None:
             try:
@@ -145,8 +165,8 @@ def test_mavproxy_sees_names_arms_switches_and_reads_parameters(sim_vehicle_proc
     assert float(mp.expect(r"MIS_TAKEOFF_ALT\s+([-\d.]+)")[1]) == 6.0
     # arm, take off, Hold, RTL (which lands at home and disarms, as PX4's does)
     mp.send("arm throttle")
-    mp.expect(r"COMPONENT_ARM_DISARM: ACCEPTED")
-    mp.expect(r"^ARMED")
+    # "ARMED" may print before the ack, and after the prompt ("LOITER> ARMED")
+    mp.expect_all(r"COMPONENT_ARM_DISARM: ACCEPTED", r"(^|> )ARMED$")
     mp.send("takeoff 5")
     mp.expect(r"NAV_TAKEOFF: ACCEPTED")
     mp.expect(r"Mode TAKEOFF")
@@ -155,7 +175,7 @@ def test_mavproxy_sees_names_arms_switches_and_reads_parameters(sim_vehicle_proc
     mp.expect(r"DO_SET_MODE: ACCEPTED")
     mp.expect(r"Mode RTL")
     mp.expect(r"Mode LAND", 30.0)
-    mp.expect(r"^DISARMED", 30.0)
+    mp.expect(r"(^|> )DISARMED$", 30.0)
     mp.send("long DO_SET_MODE 1 4 3")                   # AUTO.LOITER: Hold
     mp.expect(r"DO_SET_MODE: ACCEPTED")
     mp.expect(r"Mode LOITER")
