@@ -122,3 +122,27 @@ def test_observer_from_frame_to_measurement() -> None:
     blank = Frame(3.6, np.full((480, 640, 3), 128, np.uint8), "synthetic", 1)
     m2 = obs.observe(blank, snap.pose, snap.mount).measurement
     assert not m2.valid and m2.reason == "no marker" and m2.t_s == 3.6
+
+
+def test_window_search_finds_the_same_corners_as_the_whole_frame() -> None:
+    """The window search after a hit (with its perimeter floor, which keeps the textured
+    ground's specks out of the candidates) finds exactly the corners a search of the
+    whole frame finds, frame after frame, and follows a marker moving in the image."""
+    rng = np.random.default_rng(11)
+    proj = Projector(INTR, ProjectionNoise())
+    renderer = SyntheticRenderer(INTR, np.random.default_rng(6), marker_size_m=1.5,
+                                 noise_std=3.0, blur_sigma_px=0.6)
+    windowed, whole = ArucoDetector(), ArucoDetector(roi_scale=0)
+    pose, mount, (te, tn) = _random_case(rng, proj)
+    hits = 0
+    for i in range(12):
+        # the target walks 0.3 m a frame, the vehicle stands
+        snap = SceneSnapshot(float(i), pose, mount, te + 0.3 * i, tn, 0.0)
+        frame = Frame(snap.t_s, renderer.render(snap), "synthetic", i)
+        a, b = windowed.detect(frame), whole.detect(frame)
+        assert a.found == b.found, i
+        if a.found:
+            hits += 1
+            assert np.abs(windowed.last_corners - whole.last_corners).max() < 1e-3, i
+    assert hits >= 10
+    assert windowed._last_box is not None     # the last searches were in the window
