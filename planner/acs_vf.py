@@ -64,6 +64,26 @@ Weak point: the larger circle spends band margin. Peak range on the fixed wing's
 gpx-car is 565 m (lgvf 520 m) and 588 m from start bearing 45°; the multicopter's
 u-turn reaches 41 m of 45 m (lgvf 32 m).
 
+4. Fast targets (issue 15): the chase. A multicopter that may fly faster than its cruise
+   (max_speed_m_s, PX4's MPC_XY_VEL_MAX) cannot orbit a target that runs near its top
+   speed: at 12 m/s about a 10 m/s target, with the turn rate a_max / v = 0.42 rad/s,
+   each bend of the target's course made the field ask for a loop of about 15 s, and
+   the range went out to 70-110 m (cyclist 0.86, runner-fast 0.65 of the time in band).
+   While the target's speed, low-passed over 1 s, is above chase_on_frac of the cruise
+   (0.9: 4.5 m/s; the standard suite's targets go at most 0.7 of it, and never chase:
+   their traces are bit-identical with and without the chase), the UAV holds the point
+   C = T + D (sin σ, cos σ), σ its azimuth from the target when the chase began, fixed
+   in the world: C moves exactly with the target, so a bend asks no more speed of the
+   UAV than of the target. Ground velocity w = v_t + k (C - P) (k = chase_gain_1_s,
+   0.4/s) within the top speed, the heading to it at lgvf's gain within
+   ±min(u_max, a_max / v), slower while the heading is far from w's (as side-vf's
+   chase). Below chase_off_frac (0.75) the orbit resumes, in the same direction.
+   Measured (seeds 0-9): cyclist and runner-fast 1.000 in band, range 23.8-40.4 m.
+   A target faster than the UAV's top speed (the 1 s speed above max_speed_m_s, until
+   below 0.95 of it; a fixed wing's airspeed, which flies the orbit field as before) is
+   reported (status.target_too_fast and target_too_fast_s, the time in all): the UAV
+   chases C at its top speed, falling behind, the camera on the target.
+
 Missing or unusable estimate: `lgvf`'s behaviour (hold the heading, 'acquire').
 """
 
@@ -72,9 +92,11 @@ from __future__ import annotations
 import logging
 import math
 
-from planner.api import Command, Measurement, PlannerStatus, TargetEstimate
+from dataclasses import replace
+
+from planner.api import Circle, Command, Measurement, PlannerStatus, TargetEstimate
 from planner.errors import ConfigError
-from planner.geometry import wrap_pi
+from planner.geometry import Point2, wrap_pi
 from planner.lgvf import LgvfPlanner, _speed_scale, lgvf_field
 from planner.models import UavState, VehicleProfile, clamp
 
@@ -92,7 +114,9 @@ class AcsVfPlanner:
     `shrink_factor` (4), `radius_hysteresis_frac` (h / band half-width, 0.05: 10 m fixed
     wing), `velocity_time_constant_s` (τ_v, 0 = off), `detector_time_constant_s`
     (τ_det, 5 s), `direction` (None = choose from the pose, or ±1 as in `lgvf`),
-    `adaptive_radius` (False = r_d fixed at D), `heading_gain_1_s` (lgvf's k).
+    `adaptive_radius` (False = r_d fixed at D), `heading_gain_1_s` (lgvf's k),
+    `chase` (True), `chase_on_frac` (0.9), `chase_off_frac` (0.75), `chase_gain_1_s`
+    (0.4): the chase of a fast target (module docstring, 4).
     """
 
     name = "acs-vf"
@@ -105,7 +129,9 @@ class AcsVfPlanner:
                  velocity_time_constant_s: float = 0.0,
                  detector_time_constant_s: float = 5.0,
                  direction: int | None = None, adaptive_radius: bool = True,
-                 heading_gain_1_s: float | None = None) -> None:
+                 heading_gain_1_s: float | None = None, chase: bool = True,
+                 chase_on_frac: float = 0.9, chase_off_frac: float = 0.75,
+                 chase_gain_1_s: float = 0.4) -> None:
         self.profile = profile
         half = 0.5 * (profile.d_max_m - profile.d_min_m)
         for nm, v in (("margin_base_frac", margin_base_frac),
@@ -144,6 +170,21 @@ class AcsVfPlanner:
                 f"acs-vf: direction must be None (choose), +1 or -1, got {direction}")
         self.fixed_direction = direction
         self.adaptive_radius = adaptive_radius
+        if not isinstance(chase, bool):
+            raise ConfigError(f"acs-vf: chase must be true or false, got {chase!r}")
+        for nm, v in (("chase_on_frac", chase_on_frac), ("chase_off_frac", chase_off_frac),
+                      ("chase_gain_1_s", chase_gain_1_s)):
+            if not (math.isfinite(v) and 0.01 <= v <= 10.0):
+                raise ConfigError(f"acs-vf: {nm} must be within [0.01, 10], got {v}")
+        if chase_off_frac >= chase_on_frac:
+            raise ConfigError(f"acs-vf: chase_off_frac ({chase_off_frac:g}) must be below "
+                              f"chase_on_frac ({chase_on_frac:g})")
+        v0 = profile.cruise_speed_m_s
+        #: a multicopter that may fly faster than its cruise chases a fast target
+        self.can_chase = chase and profile.can_hover and profile.max_speed_m_s > v0
+        self.chase_on_m_s = chase_on_frac * v0 if self.can_chase else math.inf
+        self.chase_off_m_s = chase_off_frac * v0 if self.can_chase else math.inf
+        self.chase_gain_1_s = float(chase_gain_1_s)
         self.reset()
 
     def reset(self) -> None:
@@ -158,10 +199,20 @@ class AcsVfPlanner:
         self._accel = 0.0                 # low-passed |dv/dt|, m/s²
         self._accel_peak = 0.0            # slowly decaying peak of it
         self._moving_radius = False
+        self._speed_1s = math.nan         # the target's speed low-passed over 1 s
+        self.chasing = False
+        self._chase_sigma = math.nan      # the chased point's azimuth from the target
+        self.too_fast = False             # the target is faster than the UAV's top speed
+        self.too_fast_s = 0.0             # for how long, in all
+        self._chase_status: PlannerStatus | None = None
 
     @property
     def status(self) -> PlannerStatus:
-        return self._lgvf.status
+        st = self._chase_status if self.chasing else self._lgvf.status
+        if st is not None and self.too_fast_s > 0.0:
+            return replace(st, target_too_fast=self.too_fast,
+                           target_too_fast_s=self.too_fast_s)
+        return st
 
     @property
     def direction(self) -> int:
@@ -249,6 +300,26 @@ class AcsVfPlanner:
                     self._moving_radius = False
             self._lgvf.standoff_radius_m = self.radius_m
 
+        if dt > 0.0:
+            v_now = math.hypot(vte, vtn)
+            s1 = self._speed_1s
+            # |v_t| low-passed over 1 s: a target that speeds up is chased in time
+            s1 = v_now if s1 != s1 else s1 + dt / (1.0 + dt) * (v_now - s1)
+            self._speed_1s = s1
+            self._judge_speed(dt, s1)
+        if self.can_chase and dt > 0.0:
+            s1 = self._speed_1s
+            if self.chasing and s1 < self.chase_off_m_s and not self.too_fast:
+                self.chasing = False
+                log.debug("acs-vf: the target slowed to %.1f m/s: back to the orbit", s1)
+            elif not self.chasing and (s1 > self.chase_on_m_s or self.too_fast):
+                self.chasing = True
+                # hold the point at D on the UAV's present side, fixed in the world
+                self._chase_sigma = math.atan2(uav.east_m - estimate.east_m,
+                                               uav.north_m - estimate.north_m)
+                log.debug("acs-vf: the target moves at %.1f m/s: chase", s1)
+            if self.chasing:
+                return self._step_chase(uav, estimate, vte, vtn)
         # Frew's step on the low-passed target velocity (every input checked finite above)
         cmd = self._lgvf._steer(uav, estimate, measurement, True, self._vf[0], self._vf[1])
         u_max = p.u_max_rad_s
@@ -256,3 +327,54 @@ class AcsVfPlanner:
         if not math.isfinite(u):
             u = 0.0
         return Command(cmd.t_s, clamp(u, -u_max, u_max), cmd.speed_m_s, cmd.yaw_rad)
+
+    # --- the chase of a fast target ------------------------------------------------------
+    def _judge_speed(self, dt: float, v_t: float) -> None:
+        """The target too fast (status.target_too_fast): above the UAV's top speed, until
+        it is below 0.95 of it; the time it was so adds up in `too_fast_s`."""
+        if self.too_fast:
+            self.too_fast_s += dt
+        top = self.profile.max_speed_m_s
+        if not self.too_fast and v_t > top:
+            self.too_fast = True
+            log.debug("acs-vf: the target (%.1f m/s) is faster than the UAV's %.1f m/s",
+                      v_t, top)
+        elif self.too_fast and v_t < 0.95 * top:
+            self.too_fast = False
+
+    def _step_chase(self, uav: UavState, est: TargetEstimate, vte: float,
+                    vtn: float) -> Command:
+        """Hold C = T + D (sin σ, cos σ), σ the UAV's azimuth from the target when the
+        chase began (fixed in the world, so C moves exactly with the target and a bend
+        asks no more speed of the UAV than of the target): ground velocity
+        w = v_t + k (C - P) within the top speed (its direction kept), the heading to it
+        at lgvf's gain within ±min(u_max, a_max / v), slower while the heading is far
+        from w's (to turn tighter)."""
+        p = self.profile
+        dt = uav.t_s - est.t_s
+        if dt < 0.0:
+            dt = 0.0
+        te, tn = est.east_m + vte * dt, est.north_m + vtn * dt
+        d = p.band_centre_m
+        sig = self._chase_sigma
+        ce, cn = te + d * math.sin(sig), tn + d * math.cos(sig)
+        k = self.chase_gain_1_s
+        ee, en = ce - uav.east_m, cn - uav.north_m
+        we, wn = vte + k * ee, vtn + k * en
+        w = math.hypot(we, wn)
+        psi = uav.heading_rad
+        psi_d = math.atan2(we, wn) if w > 1e-9 else psi
+        e_psi = wrap_pi(psi_d - psi)
+        v_cmd = min(w, p.max_speed_m_s) * max(math.cos(e_psi), 0.25)
+        v_cmd = clamp(v_cmd, max(p.min_speed_m_s, 1e-3), p.max_speed_m_s)
+        u_lim = p.u_max_rad_s
+        if p.accel_max_m_s2 > 0.0:
+            u_lim = min(u_lim, p.accel_max_m_s2 / max(uav.speed_m_s, 1e-3))
+        u = clamp(self._lgvf.heading_gain_1_s * e_psi, -u_lim, u_lim)
+        x, y = uav.east_m - te, uav.north_m - tn
+        r = math.hypot(x, y)
+        self._chase_status = PlannerStatus(
+            mode="standoff", circles_planned=1, transfers_flown=0,
+            cross_track_m=math.hypot(ee, en),
+            circle=Circle(Point2(te, tn), d, self._lgvf.direction))
+        return Command(uav.t_s, u, v_cmd, math.atan2(-x, -y) if r > 1e-6 else psi)

@@ -10,14 +10,20 @@ import pytest
 
 from planner.control import ControlCore, CoreConfig
 from planner.models import FIXEDWING, MULTICOPTER
-from planner.registry import SIDE_PLANNER
+from planner.registry import DEFAULT_PLANNER, SIDE_PLANNER
 from planner.scenarios import FAST_SCENARIOS, Leg, _integrate_legs
 from planner.simulation import SimConfig, run_simulation
 
 
-def _run(profile, track, seed=0):
+#: the planners that follow fast targets and report one too fast: fly's default and the
+#: one that keeps a viewing side
+FAST_PLANNERS = sorted({DEFAULT_PLANNER, SIDE_PLANNER})
+
+
+def _run(profile, track, seed=0, planner=SIDE_PLANNER, params=None):
     cfg = SimConfig(profile=profile, duration_s=track.duration_s)
-    core = CoreConfig(profile, SIDE_PLANNER, {}, dt_s=cfg.dt_s, estimator=cfg.estimator)
+    core = CoreConfig(profile, planner, dict(params or {}), dt_s=cfg.dt_s,
+                      estimator=cfg.estimator)
     return run_simulation(core, track, cfg, np.random.default_rng(seed))
 
 
@@ -49,13 +55,53 @@ def test_fast_scenarios_hold_the_band_and_a_side(name: str) -> None:
     assert m["mean_speed_m_s"] > 0.8 * FAST_SCENARIOS[name], m   # it kept up
 
 
-def test_too_fast_target_is_reported_then_cleared() -> None:
+@pytest.mark.parametrize("seed", range(5))
+@pytest.mark.parametrize("name", list(FAST_SCENARIOS))
+def test_the_default_planner_follows_fast_targets(name: str, seed: int) -> None:
+    """fly's default planner (acs-vf) chases a cyclist (8 m/s) and a fast runner (10 m/s):
+    without the chase it looped round each bend at speed and held the band 0.86 and
+    0.65 of the time."""
+    from t3p_mission.simrun import Case, run_case
+    m = run_case(Case(DEFAULT_PLANNER, "multicopter", scenario=name, seed=seed))
+    assert m["rd_in_band_frac"] >= 0.99, m
+    assert m["target_too_fast_s"] == 0.0, m
+    assert m["mean_speed_m_s"] > 0.8 * FAST_SCENARIOS[name], m
+
+
+@pytest.mark.parametrize("scenario", ["straight-fast", "stop-and-go", "random"])
+def test_acs_vf_chases_only_fast_targets(scenario: str) -> None:
+    """The standard scenarios' targets (at most 0.7 of the cruise speed) are never
+    chased: the flight is the same, bit for bit, with the chase switched off."""
+    from planner.scenarios import make_scenario
+    track = make_scenario(scenario, MULTICOPTER, seed=1)
+    a = _run(MULTICOPTER, track, planner="acs-vf")
+    b = _run(MULTICOPTER, track, planner="acs-vf", params={"chase": False})
+    for key in ("uav_east_m", "uav_north_m", "speed_cmd_m_s", "heading_rate_rad_s"):
+        assert np.array_equal(a.traces[key], b.traces[key]), key
+    # and a runner is: the chase changes that flight
+    from planner.scenarios import make_scenario as mk
+    fast = mk("runner-fast", MULTICOPTER, seed=1)
+    c = _run(MULTICOPTER, fast, planner="acs-vf")
+    d = _run(MULTICOPTER, fast, planner="acs-vf", params={"chase": False})
+    assert c.metrics["rd_in_band_frac"] >= 0.99 > d.metrics["rd_in_band_frac"]
+
+
+@pytest.mark.parametrize("planner", FAST_PLANNERS)
+def test_too_fast_target_is_reported_then_cleared(planner: str) -> None:
     """15 m/s for 40 s (above the multicopter's 12), then 4 m/s: reported for about
     the time it was too fast, cleared when it slowed; the UAV flew its top speed then."""
     track = _integrate_legs("sprint", [Leg(40.0, 15.0), Leg(60.0, 4.0)], 1.0, 0.1)
-    res = _run(MULTICOPTER, track)
+    res = _run(MULTICOPTER, track, planner=planner)
     too = res.metrics["target_too_fast_s"]
-    assert 25.0 <= too <= 45.0, too
+    # the truth: above the top speed for 43 s (it starts at 15 m/s), below 0.95 of it
+    # (where the report clears) 0.6 s later; the planners judge a low-passed estimate,
+    # which lags by up to 2 s (acs-vf: 1 s low-pass)
+    ts = np.arange(0.0, track.duration_s, 0.05)
+    speed = np.array([track.state_at(t).speed_m_s for t in ts])
+    top = MULTICOPTER.max_speed_m_s
+    above_s = 0.05 * np.count_nonzero(speed > top)
+    until_s = 0.05 * (np.nonzero(speed > 0.95 * top)[0].max() + 1)
+    assert 0.6 * above_s <= too <= until_s + 2.0, (too, above_s, until_s)
     assert not res.status.target_too_fast
     v = res.traces["uav_speed_m_s"]
     t = res.traces["t_s"]
@@ -63,28 +109,31 @@ def test_too_fast_target_is_reported_then_cleared() -> None:
     assert np.median(v[(t > 15.0) & (t < 40.0)]) > 0.95 * MULTICOPTER.max_speed_m_s
 
 
-def test_slow_targets_are_not_reported() -> None:
+@pytest.mark.parametrize("planner", FAST_PLANNERS)
+def test_slow_targets_are_not_reported(planner: str) -> None:
     track = _integrate_legs("walk", [Leg(60.0, 2.0)], 0.5, 0.1)
-    res = _run(MULTICOPTER, track)
+    res = _run(MULTICOPTER, track, planner=planner)
     assert res.metrics["target_too_fast_s"] == 0.0
 
 
-def test_fixed_wing_reports_a_target_faster_than_its_airspeed() -> None:
+@pytest.mark.parametrize("planner", FAST_PLANNERS)
+def test_fixed_wing_reports_a_target_faster_than_its_airspeed(planner: str) -> None:
     track = _integrate_legs("fast car", [Leg(30.0, 8.0), Leg(90.0, 22.0), Leg(60.0, 8.0)],
                             1.5, 0.1)
-    res = _run(FIXEDWING, track)
+    res = _run(FIXEDWING, track, planner=planner)
     assert 50.0 < res.metrics["target_too_fast_s"] < 100.0
     assert not res.status.target_too_fast
     assert np.allclose(res.traces["uav_speed_m_s"], FIXEDWING.cruise_speed_m_s)
 
 
 @pytest.mark.slow
-def test_gpx_car_is_reported_too_fast(data_dir) -> None:
+@pytest.mark.parametrize("planner", FAST_PLANNERS)
+def test_gpx_car_is_reported_too_fast(data_dir, planner: str) -> None:
     """The GPX car drives 21-26 m/s for about 35 s (above 12 m/s for 71 s): that part
     cannot be held by a 12 m/s multicopter; it must be reported, not hidden."""
     from t3p_mission.simrun import Case, run_case
     path = data_dir / "gpx" / "around-visnjan-with-car.gpx"
     if not path.exists():
         pytest.skip(f"{path} absent")
-    m = run_case(Case(SIDE_PLANNER, "multicopter", track_path=str(path), seed=0))
+    m = run_case(Case(planner, "multicopter", track_path=str(path), seed=0))
     assert m["target_too_fast_s"] >= 30.0, m
