@@ -98,7 +98,7 @@ from planner.api import Circle, Command, Measurement, PlannerStatus, TargetEstim
 from planner.errors import ConfigError
 from planner.geometry import Point2, wrap_pi
 from planner.lgvf import LgvfPlanner, _speed_scale, lgvf_field
-from planner.models import UavState, VehicleProfile, clamp
+from planner.models import UavState, VehicleProfile, clamp, judge_too_fast
 
 log = logging.getLogger(__name__)
 
@@ -330,17 +330,13 @@ class AcsVfPlanner:
 
     # --- the chase of a fast target ------------------------------------------------------
     def _judge_speed(self, dt: float, v_t: float) -> None:
-        """The target too fast (status.target_too_fast): above the UAV's top speed, until
-        it is below 0.95 of it; the time it was so adds up in `too_fast_s`."""
-        if self.too_fast:
-            self.too_fast_s += dt
+        """The target too fast (status.target_too_fast, planner.models.judge_too_fast)."""
+        was = self.too_fast
         top = self.profile.max_speed_m_s
-        if not self.too_fast and v_t > top:
-            self.too_fast = True
+        self.too_fast, self.too_fast_s = judge_too_fast(was, self.too_fast_s, dt, v_t, top)
+        if self.too_fast and not was:
             log.debug("acs-vf: the target (%.1f m/s) is faster than the UAV's %.1f m/s",
                       v_t, top)
-        elif self.too_fast and v_t < 0.95 * top:
-            self.too_fast = False
 
     def _step_chase(self, uav: UavState, est: TargetEstimate, vte: float,
                     vtn: float) -> Command:

@@ -192,6 +192,25 @@ def clamp(x: float, lo: float, hi: float) -> float:
     return lo if x < lo else hi if x > hi else x
 
 
+#: A target judged too fast stays so until its speed is below this fraction of the top.
+TOO_FAST_CLEAR_FRAC = 0.95
+
+
+def judge_too_fast(active: bool, seconds: float, dt_s: float, v_t_m_s: float,
+                   top_m_s: float) -> tuple[bool, float]:
+    """A planner's judgement of a target too fast for the UAV (PlannerStatus.
+    target_too_fast): (now too fast, the time it has been so in all) after a step of
+    dt_s with the target at v_t_m_s. Too fast above the UAV's top speed, until below
+    TOO_FAST_CLEAR_FRAC of it; the step's time counts when it was too fast before."""
+    if active and dt_s > 0.0:
+        seconds += dt_s
+    if not active and v_t_m_s > top_m_s:
+        active = True
+    elif active and v_t_m_s < TOO_FAST_CLEAR_FRAC * top_m_s:
+        active = False
+    return active, seconds
+
+
 def step_uav(state: UavState, profile: VehicleProfile, heading_rate_rad_s: float,
              speed_cmd_m_s: float, dt_s: float) -> UavState:
     """Advance the UAV by eq. (4) for dt_s under a heading-rate command u and a speed

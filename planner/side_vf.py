@@ -111,7 +111,7 @@ from planner.api import Circle, Command, Measurement, PlannerStatus, TargetEstim
 from planner.errors import BadInputError, ConfigError
 from planner.geometry import Point2, wrap_pi
 from planner.lgvf import LgvfPlanner, _speed_scale, lgvf_field
-from planner.models import UavState, VehicleProfile, clamp
+from planner.models import UavState, VehicleProfile, clamp, judge_too_fast
 from planner.relative_paths import FAMILIES, LOOP, TABLE_SAMPLES, sampled_path, shape_table
 
 log = logging.getLogger(__name__)
@@ -658,17 +658,13 @@ class SideVfPlanner:
 
     # --- fast targets ---------------------------------------------------------------------
     def _judge_speed(self, dt: float, v_t: float) -> None:
-        """The target too fast (status.target_too_fast): above the UAV's top speed, until
-        it is below 0.95 of it; the time it was so adds up in `too_fast_s`."""
-        if self.too_fast and dt > 0.0:
-            self.too_fast_s += dt
-        top = self.v_top_m_s
-        if not self.too_fast and v_t > top:
-            self.too_fast = True
+        """The target too fast (status.target_too_fast, planner.models.judge_too_fast)."""
+        was = self.too_fast
+        self.too_fast, self.too_fast_s = judge_too_fast(was, self.too_fast_s, dt, v_t,
+                                                        self.v_top_m_s)
+        if self.too_fast and not was:
             log.debug("side-vf: the target (%.1f m/s) is faster than the UAV's %.1f m/s",
-                      v_t, top)
-        elif self.too_fast and v_t < 0.95 * top:
-            self.too_fast = False
+                      v_t, self.v_top_m_s)
 
     def _leave_chase(self) -> None:
         """Back to a path at cruise: a new one, chosen and entered afresh (the centre and

@@ -60,23 +60,28 @@ class MavProxy:
         self.proc.stdin.write(command + "\n")
         self.proc.stdin.flush()
 
+    def _next_line(self, deadline: float, what: object, timeout_s: float) -> str | None:
+        """The next line before `deadline` (None: none yet); AssertionError naming
+        `what` when the deadline passed or MAVProxy exited."""
+        left = deadline - time.monotonic()
+        if left <= 0:
+            tail = "\n".join(self.lines[-25:])
+            raise AssertionError(f"MAVProxy did not say {what!r} in {timeout_s} s; "
+                                 f"its last lines:\n{tail}")
+        try:
+            return self._q.get(timeout=min(left, 0.2))
+        except queue.Empty:
+            if self.proc.poll() is not None:
+                raise AssertionError(f"MAVProxy exited ({self.proc.returncode}):\n"
+                                     + "\n".join(self.lines[-25:])) from None
+            return None
+
     def expect(self, pattern: str, timeout_s: float = 10.0) -> re.Match[str]:
         rx = re.compile(pattern)
         deadline = time.monotonic() + timeout_s
         while True:
-            left = deadline - time.monotonic()
-            if left <= 0:
-                tail = "\n".join(self.lines[-25:])
-                raise AssertionError(f"MAVProxy did not say {pattern!r} in {timeout_s} s; "
-                                     f"its last lines:\n{tail}")
-            try:
-                line = self._q.get(timeout=min(left, 0.2))
-            except queue.Empty:
-                if self.proc.poll() is not None:
-                    raise AssertionError(f"MAVProxy exited ({self.proc.returncode}):\n"
-                                         + "\n".join(self.lines[-25:])) from None
-                continue
-            m = rx.search(line)
+            line = self._next_line(deadline, pattern, timeout_s)
+            m = rx.search(line) if line is not None else None
             if m:
                 return m
 
@@ -86,19 +91,9 @@ class MavProxy:
         left = [re.compile(p) for p in patterns]
         deadline = time.monotonic() + timeout_s
         while left:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0:
-                tail = "\n".join(self.lines[-25:])
-                raise AssertionError(f"MAVProxy did not say {[r.pattern for r in left]!r} "
-                                     f"in {timeout_s} s; its last lines:\n{tail}")
-            try:
-                line = self._q.get(timeout=min(remaining, 0.2))
-            except queue.Empty:
-                if self.proc.poll() is not None:
-                    raise AssertionError(f"MAVProxy exited ({self.proc.returncode}):\n"
-                                         + "\n".join(self.lines[-25:])) from None
-                continue
-            left = [r for r in left if not r.search(line)]
+            line = self._next_line(deadline, [r.pattern for r in left], timeout_s)
+            if line is not None:
+                left = [r for r in left if not r.search(line)]
 
     def close(self) -> None:
         if self.proc.poll() is None:
