@@ -91,11 +91,11 @@ from __future__ import annotations
 
 import logging
 import math
-
 from dataclasses import replace
 
 from planner.api import Circle, Command, Measurement, PlannerStatus, TargetEstimate
 from planner.errors import ConfigError
+from planner.follower import hold_point
 from planner.geometry import Point2, wrap_pi
 from planner.lgvf import LgvfPlanner, _speed_scale, lgvf_field
 from planner.models import UavState, VehicleProfile, clamp, judge_too_fast
@@ -354,19 +354,10 @@ class AcsVfPlanner:
         d = p.band_centre_m
         sig = self._chase_sigma
         ce, cn = te + d * math.sin(sig), tn + d * math.cos(sig)
-        k = self.chase_gain_1_s
-        ee, en = ce - uav.east_m, cn - uav.north_m
-        we, wn = vte + k * ee, vtn + k * en
-        w = math.hypot(we, wn)
+        u, v_cmd, ee, en = hold_point(p, uav.east_m, uav.north_m, uav.heading_rad,
+                                      uav.speed_m_s, ce, cn, vte, vtn, self.chase_gain_1_s,
+                                      self._lgvf.heading_gain_1_s, True, p.cruise_speed_m_s)
         psi = uav.heading_rad
-        psi_d = math.atan2(we, wn) if w > 1e-9 else psi
-        e_psi = wrap_pi(psi_d - psi)
-        v_cmd = min(w, p.max_speed_m_s) * max(math.cos(e_psi), 0.25)
-        v_cmd = clamp(v_cmd, max(p.min_speed_m_s, 1e-3), p.max_speed_m_s)
-        u_lim = p.u_max_rad_s
-        if p.accel_max_m_s2 > 0.0:
-            u_lim = min(u_lim, p.accel_max_m_s2 / max(uav.speed_m_s, 1e-3))
-        u = clamp(self._lgvf.heading_gain_1_s * e_psi, -u_lim, u_lim)
         x, y = uav.east_m - te, uav.north_m - tn
         r = math.hypot(x, y)
         self._chase_status = PlannerStatus(

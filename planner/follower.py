@@ -36,6 +36,7 @@ from dataclasses import dataclass
 from planner.api import Circle
 from planner.errors import ConfigError
 from planner.geometry import wrap_pi
+from planner.models import VehicleProfile, clamp
 
 HALF_PI = 0.5 * math.pi
 
@@ -197,3 +198,35 @@ class PolylineFollower:
         rate_d = self._rate[i] - e_dot / (lk * (1.0 + q * q))
         u = rate_d + self.gains.heading_gain_1_s * wrap_pi(psi_d - heading_rad)
         return _clamp(u, u_max_rad_s), e
+
+
+def hold_point(profile: VehicleProfile, east_m: float, north_m: float, heading_rad: float,
+               speed_m_s: float, point_east_m: float, point_north_m: float,
+               point_vel_east_m_s: float, point_vel_north_m_s: float, gain_1_s: float,
+               heading_gain_1_s: float, speed_up: bool,
+               fixed_speed_m_s: float) -> tuple[float, float, float, float]:
+    """The chase of a moving point C (side-vf's centre, acs-vf's point beside a fast
+    target): the ground velocity w = v_C + k (C - P); the heading to it at
+    `heading_gain_1_s` within ±min(u_max, a_max / v) (a multicopter turns by accelerating
+    sideways); with `speed_up`, the speed |w| within the top speed, slower while the
+    heading is far from w's (cos of the error, at least a quarter: to turn tighter), else
+    `fixed_speed_m_s` (a fixed wing's airspeed). Returns (u, speed command, C - P east,
+    north)."""
+    p = profile
+    ee, en = point_east_m - east_m, point_north_m - north_m
+    we, wn = point_vel_east_m_s + gain_1_s * ee, point_vel_north_m_s + gain_1_s * en
+    w = math.sqrt(we * we + wn * wn)
+    psi_d = math.atan2(we, wn) if w > 1e-9 else heading_rad
+    e_psi = (psi_d - heading_rad + math.pi) % (2.0 * math.pi) - math.pi
+    if speed_up:
+        v_cmd = min(w, p.max_speed_m_s) * max(math.cos(e_psi), 0.25)
+        v_cmd = clamp(v_cmd, max(p.min_speed_m_s, 1e-3), p.max_speed_m_s)
+    else:
+        v_cmd = clamp(fixed_speed_m_s, p.min_speed_m_s, p.max_speed_m_s)
+    u_lim = p.u_max_rad_s
+    if p.can_hover and p.accel_max_m_s2 > 0.0:
+        v_now = max(speed_m_s, 1e-3) if math.isfinite(speed_m_s) else v_cmd
+        u_lim = min(u_lim, p.accel_max_m_s2 / v_now)
+    u = heading_gain_1_s * e_psi
+    u = u_lim if u > u_lim else (-u_lim if u < -u_lim else u)
+    return u, v_cmd, ee, en

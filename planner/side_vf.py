@@ -111,6 +111,7 @@ from planner.api import Circle, Command, Measurement, PlannerStatus, TargetEstim
 from planner.errors import BadInputError, ConfigError
 from planner.geometry import Point2, wrap_pi
 from planner.lgvf import LgvfPlanner, _speed_scale, lgvf_field
+from planner.follower import hold_point
 from planner.models import UavState, VehicleProfile, clamp, judge_too_fast
 from planner.relative_paths import FAMILIES, LOOP, TABLE_SAMPLES, sampled_path, shape_table
 
@@ -685,24 +686,9 @@ class SideVfPlanner:
         w = v_C + k (C - P) within the top speed (its direction kept), the heading to it
         at k_ψ within ±min(u_max, a_max / v); a multicopter slows down while its heading
         is far from w's (to turn tighter). A fixed wing keeps its airspeed."""
-        p = self.profile
-        k = self.chase_gain_1_s
-        ee, en = ce - ue, cn - un
-        we, wn = vce + k * ee, vcn + k * en
-        w = sqrt(we * we + wn * wn)
-        psi_d = atan2(we, wn) if w > 1e-9 else psi
-        e_psi = (psi_d - psi + PI) % TWO_PI - PI
-        if self.can_speed_up:
-            v_cmd = min(w, self.v_top_m_s) * max(cos(e_psi), 0.25)
-            v_cmd = clamp(v_cmd, max(p.min_speed_m_s, 1e-3), p.max_speed_m_s)
-        else:
-            v_cmd = clamp(self._v0, p.min_speed_m_s, p.max_speed_m_s)
-        u_lim = self._u_max
-        if p.can_hover and p.accel_max_m_s2 > 0.0:
-            v_now = max(vu, 1e-3) if isfinite(vu) else v_cmd
-            u_lim = min(u_lim, p.accel_max_m_s2 / v_now)
-        u = self.k_psi * e_psi
-        u = u_lim if u > u_lim else (-u_lim if u < -u_lim else u)
+        u, v_cmd, ee, en = hold_point(self.profile, ue, un, psi, vu, ce, cn, vce, vcn,
+                                      self.chase_gain_1_s, self.k_psi, self.can_speed_up,
+                                      self._v0)
         circ = self._circle
         last = self._circle_at
         if circ is None or abs(ce - last[0]) + abs(cn - last[1]) > 1.0:
