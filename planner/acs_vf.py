@@ -307,19 +307,11 @@ class AcsVfPlanner:
             s1 = v_now if s1 != s1 else s1 + dt / (1.0 + dt) * (v_now - s1)
             self._speed_1s = s1
             self._judge_speed(dt, s1)
-        if self.can_chase and dt > 0.0:
-            s1 = self._speed_1s
-            if self.chasing and s1 < self.chase_off_m_s and not self.too_fast:
-                self.chasing = False
-                log.debug("acs-vf: the target slowed to %.1f m/s: back to the orbit", s1)
-            elif not self.chasing and (s1 > self.chase_on_m_s or self.too_fast):
-                self.chasing = True
-                # hold the point at D on the UAV's present side, fixed in the world
-                self._chase_sigma = math.atan2(uav.east_m - estimate.east_m,
-                                               uav.north_m - estimate.north_m)
-                log.debug("acs-vf: the target moves at %.1f m/s: chase", s1)
-            if self.chasing:
-                return self._step_chase(uav, estimate, vte, vtn)
+            if self.can_chase:
+                self._chase_or_not(s1, uav, estimate)
+        # a step without time gone by (the same telemetry sample again) keeps the chase
+        if self.chasing:
+            return self._step_chase(uav, estimate, vte, vtn)
         # Frew's step on the low-passed target velocity (every input checked finite above)
         cmd = self._lgvf._steer(uav, estimate, measurement, True, self._vf[0], self._vf[1])
         u_max = p.u_max_rad_s
@@ -337,6 +329,18 @@ class AcsVfPlanner:
         if self.too_fast and not was:
             log.debug("acs-vf: the target (%.1f m/s) is faster than the UAV's %.1f m/s",
                       v_t, top)
+
+    def _chase_or_not(self, s1: float, uav: UavState, est: TargetEstimate) -> None:
+        """Start the chase above chase_on_m_s (or a target too fast), end it below
+        chase_off_m_s; `s1` the target's speed low-passed over 1 s."""
+        if self.chasing and s1 < self.chase_off_m_s and not self.too_fast:
+            self.chasing = False
+            log.debug("acs-vf: the target slowed to %.1f m/s: back to the orbit", s1)
+        elif not self.chasing and (s1 > self.chase_on_m_s or self.too_fast):
+            self.chasing = True
+            # hold the point at D on the UAV's present side, fixed in the world
+            self._chase_sigma = math.atan2(uav.east_m - est.east_m, uav.north_m - est.north_m)
+            log.debug("acs-vf: the target moves at %.1f m/s: chase", s1)
 
     def _step_chase(self, uav: UavState, est: TargetEstimate, vte: float,
                     vtn: float) -> Command:

@@ -137,3 +137,25 @@ def test_gpx_car_is_reported_too_fast(data_dir, planner: str) -> None:
         pytest.skip(f"{path} absent")
     m = run_case(Case(planner, "multicopter", track_path=str(path), seed=0))
     assert m["target_too_fast_s"] >= 30.0, m
+
+
+def test_acs_vf_keeps_the_chase_on_a_repeated_telemetry_sample() -> None:
+    """In flight a control period may come before the next telemetry sample: the same
+    UAV state again, no time gone by. A chase must go on (it flew Frew's orbit field for
+    that one period before), with the command of the sample's first step."""
+    from planner.acs_vf import AcsVfPlanner
+    from planner.api import Measurement, TargetEstimate
+    from planner.models import UavState
+
+    pl = AcsVfPlanner(MULTICOPTER)
+    cmds = []
+    for i in range(100):                     # 5 s: a target at 9 m/s, the UAV beside it
+        t = 0.05 * i
+        uav = UavState(t, 9.0 * t + 30.0, 0.0, 0.3, 9.0)
+        est = TargetEstimate(t, 9.0 * t, 0.0, 9.0, 0.0, 1.0, True, False, 0.0)
+        cmds.append(pl.step(uav, est, Measurement.missing(t, "test")))
+    assert pl.chasing
+    again = pl.step(uav, est, Measurement.missing(t, "test"))
+    assert pl.chasing
+    assert (again.heading_rate_rad_s, again.speed_m_s) == (cmds[-1].heading_rate_rad_s,
+                                                            cmds[-1].speed_m_s)
