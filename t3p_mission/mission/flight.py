@@ -221,8 +221,7 @@ async def run_flight(spec: FlightSpec) -> dict:
             camera = SceneCamera(renderer, scene, pose_source, render_mount,
                                  clock=clock, fps=cfg.camera.fps,
                                  triggered=abs(cfg.camera.fps * cfg.dt_s - 1.0) < 1e-6,
-                                 latency_s=min(cfg.camera.synthetic_latency_s,
-                                               0.6 / cfg.camera.fps))
+                                 latency_s=cfg.camera.synthetic_latency_s)
             camera.open()
         else:
             from vision.sources import open_source

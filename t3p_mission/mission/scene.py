@@ -86,6 +86,10 @@ class SimScene:
         return SceneSnapshot(t_s, pose, mount, tgt.east_m, tgt.north_m, tgt.heading_rad)
 
 
+#: The synthetic camera's latency is at most this many frame periods.
+LATENCY_MAX_PERIODS = 0.6
+
+
 class SceneCamera:
     """A frame source rendering `scene` as seen from `pose_source()` with `mount()`.
 
@@ -109,7 +113,9 @@ class SceneCamera:
                  clock=None, fps: float = 20.0, wait_s: float | None = None,
                  triggered: bool = False, latency_s: float = 0.0) -> None:
         self.renderer = renderer
-        self.latency_s = max(0.0, float(latency_s))
+        #: at most 0.6 of a frame period: a triggered camera exposes the next frame only
+        #: after this one was handed over and processed
+        self.latency_s = min(max(0.0, float(latency_s)), LATENCY_MAX_PERIODS / fps)
         self.scene = scene
         self._pose_source = pose_source
         self._mount = mount
@@ -183,7 +189,7 @@ class SceneCamera:
             if got is not None:
                 # hand over at exposure + latency, on this camera's clock
                 wait = t_exposed + self.latency_s - clock.now()
-                if wait > 0.0 and self.latency_s > 0.0 and self._stop.wait(wait):
+                if wait > 0.0 and self._stop.wait(wait):
                     return
                 with self._cond:
                     self._latest = got

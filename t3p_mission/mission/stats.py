@@ -77,10 +77,11 @@ class LinkStats:
 
     Two jitters (standard deviations of the send interval): over the whole flight, and
     `paced`: between setpoints made from consecutive camera frames while tracking (from
-    a second after the target was acquired), the stream's steady timing. The whole flight's also holds the start (the control tick's
-    setpoints before the first frame, then a first frame searched whole, about 20 ms
-    where a tracked one takes 2) and every missed frame (the tick's setpoint half a
-    period late); the interval p99 is over the whole flight too."""
+    a second after the target was acquired), the stream's steady timing. The whole
+    flight's also holds the start (the control tick's setpoints before the first frame,
+    then a first frame searched whole, about 20 ms where a tracked one takes 2) and every
+    missed frame (the tick's setpoint half a period late); the interval p99 is over the
+    whole flight too."""
 
     setpoints_sent: int = 0
     intervals_s: array = field(default_factory=_floats)

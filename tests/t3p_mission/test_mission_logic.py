@@ -87,7 +87,7 @@ def test_scene_target_stands_then_follows_the_turned_track() -> None:
     assert b.speed_m_s == pytest.approx(want.speed_m_s) and b.speed_m_s > 1.0
 
 
-def _camera(hidden: bool, clock=None):
+def _camera(hidden: bool, clock=None, **camera_kw):
     cfg = config_from_dict({})
     intr = intrinsics_of(cfg)
     track = make_scenario("stationary", MULTICOPTER, duration_s=10.0)
@@ -102,7 +102,8 @@ def _camera(hidden: bool, clock=None):
         return t[0], pose
 
     cam = SceneCamera(SyntheticRenderer(intr, np.random.default_rng(3), marker_size_m=3.0),
-                      sc, pose_source, lambda: mount, clock=clock, fps=20.0, triggered=True)
+                      sc, pose_source, lambda: mount, clock=clock,
+                      **({"fps": 20.0, "triggered": True} | camera_kw))
     return cfg, intr, cam, pose, mount
 
 
@@ -862,8 +863,10 @@ def test_triggered_scene_camera_hands_over_at_its_latency() -> None:
     from t3p_mission.clock import WallClock
 
     clock = WallClock()
-    _, _, cam, _, _ = _camera(False, clock=clock)
-    cam.latency_s = 0.12                   # well above a 640x480 render here (about 20 ms)
+    # 0.12 s: well above a 640x480 render here (about 20 ms), within 0.6 of a 4 fps period
+    _, _, cam, _, _ = _camera(False, clock=clock, fps=4.0, latency_s=0.12)
+    assert cam.latency_s == 0.12
+    assert _camera(False, clock=clock, latency_s=0.12)[2].latency_s == pytest.approx(0.03)
     cam.wait_s = 1.0
     cam.open()
     try:
