@@ -752,7 +752,8 @@ class SideVfPlanner:
     # --- the path ----------------------------------------------------------------------
     def _fits(self, family: str, rho: float, beta: float) -> np.ndarray:
         """L_fit (module docstring) of `family` at ρ for every tilt ε allowed, β the
-        line of sight's angle from v_C."""
+        line of sight's angle from v_C, both of the path as generated (a mirrored path's
+        are negated by `_choose_shape`)."""
         h = self._table.support_at(family, rho)
         p = self.profile
         d = self.d_m
@@ -778,14 +779,18 @@ class SideVfPlanner:
             u_turn = min(u_turn, p.accel_max_m_s2 / v_cmd)
         l_unit = v_cmd / (self.eta * u_turn)
         tb = self._table
+        # the table holds the paths as generated; a mirrored one (x negated) is the one
+        # generated in the world mirrored about v_C, where β and the tilt change sign
+        mb = -1.0 if self.mirror == -1 else 1.0
+        beta_r = mb * beta
         best = {}
         for fam in self.families:
             l_min = tb.factors_at(fam, rho)[self._tilt_idx] * l_unit
-            fit = self._fits(fam, rho, beta)
+            fit = self._fits(fam, rho, beta_r)
             score = fit / l_min
             # ties (a path that fits every way, as at ρ = 0) keep the frame's tilt
-            j = int(np.argmax(score - 0.002 * np.abs(self._tilts - self.tilt_rad)))
-            best[fam] = (float(score[j]), float(self._tilts[j]), float(fit[j]),
+            j = int(np.argmax(score - 0.002 * np.abs(self._tilts - mb * self.tilt_rad)))
+            best[fam] = (float(score[j]), mb * float(self._tilts[j]), float(fit[j]),
                          float(l_min[j]))
         cur = self.family
         fam = cur
@@ -806,8 +811,8 @@ class SideVfPlanner:
         self.family, self.rho, self.tilt_rad = fam, rho, eps
         # while the frame turns to its tilt, the path must fit where the frame is now
         if self.frame_rad == self.frame_rad:
-            now = self._fits(fam, rho, beta)
-            eps_now = wrap_pi(self.frame_rad - self.course_c_rad)
+            now = self._fits(fam, rho, beta_r)
+            eps_now = mb * wrap_pi(self.frame_rad - self.course_c_rad)
             fit = min(fit, float(np.interp(eps_now, self._tilts, now)))
         self._scale_target = self._scale(fit, l_min)
         if self.scale_m != self.scale_m:
@@ -906,8 +911,17 @@ class SideVfPlanner:
         mirrors = (self.mirror,) if self.mirror else ((1, -1) if self.fixed_direction is None
                                                       else (self.fixed_direction,))
         support = self._table.support_at(self.family, self.rho).tolist()
+        first = not self.mirror
         _, self.mirror, i = self._best_phase(self._path_raw, support, self.scale_m, mirrors,
                                              rx, ry, psi, vce, vcn, v_cmd)
+        if first and self.mirror == -1:
+            # the shape was chosen for the path as generated: chosen again for its mirror
+            rho, beta, v_c, t_c = self._choice_at
+            self.scale_m = math.nan
+            self._choose_shape(rho, beta, v_c, t_c)
+            support = self._table.support_at(self.family, self.rho).tolist()
+            _, _, i = self._best_phase(self._path_raw, support, self.scale_m, (-1,),
+                                       rx, ry, psi, vce, vcn, v_cmd)
         self._set_path(self._path_raw)
         self._put_on_path(i, rx, ry)
 

@@ -289,3 +289,29 @@ def test_a_fixed_wing_estimates_the_wind_and_its_guard_flies_in_it(wind: float,
     calm.step(UavState(0.05, -400.0, 0.9, 0.0, p.cruise_speed_m_s), _est(0.05, 0, 0, 0, 0),
               NO_MEAS)
     assert calm.wind == (0.0, 0.0)
+
+
+@pytest.mark.parametrize("profile", PROFILES, ids=lambda p: p.name)
+@pytest.mark.parametrize("rho", [0.2, 0.4, 0.7])
+@pytest.mark.parametrize("beta_deg", [-60.0, -30.0, 45.0, 80.0])
+def test_a_mirrored_path_is_fitted_as_the_mirror_image(profile: VehicleProfile, rho: float,
+                                                       beta_deg: float) -> None:
+    """A mirrored path (a loop flown the other way round) about a line of sight at -β is
+    the mirror image of the path as generated about β: the same family and scale, the
+    opposite tilt. The table's support functions are not mirror-symmetric (a loop at
+    ρ > 0 leans), so a fit that forgets the mirror sizes the wrong shape."""
+    beta = math.radians(beta_deg)
+    a, b = SideVfPlanner(profile), SideVfPlanner(profile)
+    a.mirror, b.mirror = 1, -1
+    a._choose_shape(rho, beta, profile.cruise_speed_m_s, 0.0)
+    b._choose_shape(rho, -beta, profile.cruise_speed_m_s, 0.0)
+    assert b.family == a.family
+    assert b.tilt_rad == pytest.approx(-a.tilt_rad, abs=1e-12)
+    assert b._scale_target == pytest.approx(a._scale_target, rel=1e-12)
+
+
+def test_the_table_paths_are_not_mirror_symmetric() -> None:
+    """What the test above guards against: h(φ) ≠ h(-φ) for the loop at ρ > 0."""
+    from planner.relative_paths import LOOP, shape_table
+    h = shape_table().support_at(LOOP, 0.4)
+    assert np.max(np.abs(h - np.roll(h[::-1], 1))) > 0.3
