@@ -73,7 +73,7 @@ CASES = [
     (2000, 2000, 10, 1.0, True),
     (3001, 512, None, 0.1, True),
     (20000, 4096, 4100, 0.05, True),
-    (20000, 1, 0, 0.0, False),
+    (3000, 1, 0, 0.0, False),       # a chunk of one step (20 000 took 15 s for the same)
 ]
 
 

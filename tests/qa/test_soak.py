@@ -40,7 +40,8 @@ def assert_survived(r: dict) -> None:
 
 
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize("planner", ["acs-vf", "ctppa"])
+@pytest.mark.parametrize("planner", [
+    "acs-vf", pytest.param("ctppa", marks=pytest.mark.slow)])   # CI: the default (time)
 def test_two_hour_soak_memory_flat(planner: str) -> None:
     # RSS and the allocator's block count (tracemalloc would make this 10-20x slower: its
     # traced size is checked on a shorter run below)
@@ -73,8 +74,8 @@ def test_soak_python_heap_flat_under_tracemalloc() -> None:
 
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("planner", [
-    p if p in ("acs-vf", "side-vf") else pytest.param(p, marks=pytest.mark.slow)
-    for p in planner_names()])      # CI: the default and the side planner (time budget)
+    p if p == "side-vf" else pytest.param(p, marks=pytest.mark.slow)
+    for p in planner_names()])      # CI: the side planner (the default soaks 2 h above)
 def test_every_planner_survives_manoeuvres(planner: str) -> None:
     # 15 simulated minutes each in CI; 2 h each behind --runslow
     r = run_sim_soak(SimSoakSpec(planner=planner, sim_hours=0.25, seed=2, warmup_s=300.0,

@@ -250,9 +250,17 @@ def test_truncated_file_reads_up_to_the_cut(short_rec, tmp_path, frac):
         assert len(got) > frac * len(full) * 0.8, (frac, len(got))
 
 
-def test_every_cut_offset_near_a_record_boundary(short_rec, tmp_path):
+@pytest.fixture(scope="module")
+def tiny_rec(tmp_path_factory) -> Path:
+    """4 s: a cut in its middle is read in a tenth of short_rec's time."""
+    path = tmp_path_factory.mktemp("rec") / "tiny.mcap"
+    record_simulation(path, profile="fixedwing", planner="ctppa", scenario="turn", duration_s=4.0)
+    return path
+
+
+def test_every_cut_offset_near_a_record_boundary(tiny_rec, tmp_path):
     """Cuts at every byte of a stretch: never an exception other than the metadata one."""
-    data = short_rec.read_bytes()
+    data = tiny_rec.read_bytes()
     p = tmp_path / "cut.mcap"
     for cut in range(len(data) // 2, len(data) // 2 + 600, 7):
         p.write_bytes(data[:cut])

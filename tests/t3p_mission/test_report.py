@@ -137,9 +137,11 @@ def test_report_of_a_recording_without_truth(rec_path, tmp_path):
     assert "estimator" in render_html(log, figs)
 
 
-@pytest.mark.parametrize("profile,planner,scenario", [("multicopter", "ctppa", "stop-and-go"),
-                                                      ("fixedwing", "lgvf", "turn"),
-                                                      ("fixedwing", "mpc", "straight")])
+@pytest.mark.parametrize("profile,planner,scenario", [
+    ("multicopter", "ctppa", "stop-and-go"),
+    # the same code on other inputs, 12 s each: behind --runslow (CI's time)
+    pytest.param("fixedwing", "lgvf", "turn", marks=pytest.mark.slow),
+    pytest.param("fixedwing", "mpc", "straight", marks=pytest.mark.slow)])
 def test_report_of_a_simulation(tmp_path, profile, planner, scenario):
     from planner.models import get_profile
     from t3p_mission.simrun import Case, simulate_case
