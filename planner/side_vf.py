@@ -50,13 +50,15 @@ the speed solve).
 
 Transitions without a jump: a new path (the start, another family, a frame that has to
 turn more than 60°, as in a U-turn) is entered at the point whose heading fits the UAV's
-(cost |δ| + R_min (1 - cos Δψ) + 3 × band overrun), shifted by the offset δ that puts
+(cost |δ| + R_min (1 - cos Δψ) + 3 × the band overrun of the path moved by δ + 3 × that
+of the UAV's turn onto the point's heading, predicted as the guard's), shifted by the
+offset δ that puts
 the UAV exactly on it; δ then slides back to 0 (δ̇ = -δ / (2 L / v), at most 0.15 v).
 The frame turns to ψ_C + ε at most at 0.25 u_max (and, for a multicopter, slowly enough
 that the path's far points move at most 0.3 v: measured).
 
 A last-resort guard on the band, while the UAV is off its path (cross-track over L/4 or
-heading error over 30°): predicted over 2 / u_max with the target at constant velocity,
+heading error over 30°) or within the margin m of an edge: predicted over 2 / u_max with the target at constant velocity,
 if turning to ψ_d and holding it would leave [D_min, D_max] and a full turn either way
 would not (or less), the full turn is flown (the one that moves the view towards σ). A
 fixed wing's turns are predicted relative to the air, drifting with the wind (its
@@ -65,6 +67,26 @@ in the pure simulation, where the nose is the course). Measured through MAVSDK o
 PX4-like fixed wing in an 8 m/s wind, 120 s, quiet machine: `straight` 0.936 in band
 before, 1.000 after (but the view swept 186°, where it kept 67°); `turn` and `u-turn`
 1.000 both (largest range 599 m before, 542 m after on the u-turn).
+
+A speed barrier on the band, for a vehicle that can slow down (a multicopter; `barrier`):
+the range's rate flying along ψ at speed v', the target at its velocity, is kept within
+-α h_in ≤ ṙ ≤ α h_out (α = barrier_gain_1_s, 1/s; h the room to D_min and D_max less
+m_b + 2 σ_T, m_b = 0.15 of the band's half-width, σ_T the estimate's position standard
+deviation, the margin at most 3 m_b): v' = min(v, (α h_out + v_T·ê) / cos γ) flying out
+(γ the heading's angle from the line of sight ê, target to UAV), likewise flying in;
+never below 0.3 v (the heading is the course: a UAV that stops cannot turn), and not at
+all within 6° of flying along the edge, or flying in when even 0.3 v would not keep the
+range (a target closing fast: a slow UAV turns away slowly). It is the multicopter's
+answer to the estimate's error: its paths come within 0.4-1.6 m of the band's edges
+about the estimated target.
+
+Measured with the near-edge guard and the entry's turn cost above (side auto, the seven
+standard scenarios, both profiles, 10 seeds each; runs below 0.999 in band or with a
+view spread over 100°, before → after): seeds 0-9, fixed wing 7 → 4 of 70, multicopter
+5 → 0; seeds 10-19 (not used to choose anything), 14 → 11 and 3 → 4; seeds 0-2 none
+before or after. The barrier's α and m_b are the best of α 0.3-2 and m_b 0.05-0.2 on
+seeds 0-9 (the others left 1-3 multicopter runs short); the results move from seed to
+seed with any of them, so read the counts, not single runs.
 
 The side (planner.side): `auto` fixes σ at the view azimuth where the UAV first reaches
 the band; a world side is σ itself; a course side is the target's course (a 3 s
@@ -146,7 +168,9 @@ class SideVfPlanner:
       0.3 multicopter);
     - `direction` (None: chosen from the pose; +1 a loop as generated (clockwise), -1);
     - `chase` (True), `chase_on_frac` (0.8), `chase_off_frac` (0.65), `chase_gain_1_s`
-      (0.4): the chase of a fast target (module docstring).
+      (0.4): the chase of a fast target (module docstring);
+    - `barrier` (a vehicle that can hover), `barrier_gain_1_s` (α, 1), `barrier_margin_frac`
+      (m_b / band half-width, 0.15): the speed barrier on the band (module docstring).
     """
 
     name = "side-vf"
@@ -155,7 +179,7 @@ class SideVfPlanner:
                  "_d_min", "_dir_around", "_family_since", "_guard_turn", "_is_around",
                  "_path", "_path_raw", "_pending", "_pending_since", "_scale_target",
                  "_status", "_step_n", "_t_last", "_table", "_tilt_idx", "_tilts",
-                 "_transfers", "_u_max", "_v0", "_vtf", "_want_fixed", "auto_rad",
+                 "_transfers", "_u_max", "barrier", "barrier_gain_1_s", "barrier_margin_m", "barrier_steps", "_v0", "_vtf", "_want_fixed", "auto_rad",
                  "centre", "choice_interval_s", "course_c_rad", "course_rad", "d_m",
                  "dwell_s", "eta", "families", "family", "fill", "fixed_direction",
                  "frame_jump_rad", "frame_rad", "frame_rate_max_rad_s",
@@ -184,7 +208,8 @@ class SideVfPlanner:
                  guard_lag_s: float | None = None, recapture_deg: float = 90.0,
                  direction: int | None = None, chase: bool = True,
                  chase_on_frac: float = 0.8, chase_off_frac: float = 0.65,
-                 chase_gain_1_s: float = 0.4) -> None:
+                 chase_gain_1_s: float = 0.4, barrier: bool | None = None,
+                 barrier_gain_1_s: float = 1.0, barrier_margin_frac: float = 0.15) -> None:
         self.profile = p = profile
         for nm, v, lo, hi in (("margin_frac", margin_frac, 0.0, 0.9),
                               ("view_margin_deg", view_margin_deg, 0.0, 45.0),
@@ -201,7 +226,9 @@ class SideVfPlanner:
                               ("dwell_periods", dwell_periods, 0.0, 100.0),
                               ("chase_on_frac", chase_on_frac, 0.1, 10.0),
                               ("chase_off_frac", chase_off_frac, 0.05, 10.0),
-                              ("chase_gain_1_s", chase_gain_1_s, 0.01, 10.0)):
+                              ("chase_gain_1_s", chase_gain_1_s, 0.01, 10.0),
+                              ("barrier_gain_1_s", barrier_gain_1_s, 0.01, 10.0),
+                              ("barrier_margin_frac", barrier_margin_frac, 0.0, 0.9)):
             if not (isinstance(v, (int, float)) and not isinstance(v, bool)
                     and math.isfinite(v) and lo <= v <= hi):
                 raise ConfigError(f"side-vf: {nm} must be in [{lo:g}, {hi:g}], got {v!r}")
@@ -209,6 +236,8 @@ class SideVfPlanner:
             raise ConfigError(f"side-vf: direction must be None, +1 or -1, got {direction!r}")
         if not isinstance(guard, bool):
             raise ConfigError(f"side-vf: guard must be true or false, got {guard!r}")
+        if barrier is not None and not isinstance(barrier, bool):
+            raise ConfigError(f"side-vf: barrier must be true or false, got {barrier!r}")
         if not isinstance(chase, bool):
             raise ConfigError(f"side-vf: chase must be true or false, got {chase!r}")
         if chase_off_frac >= chase_on_frac:
@@ -243,6 +272,10 @@ class SideVfPlanner:
         self._v0, self._u_max = p.cruise_speed_m_s, p.u_max_rad_s
         self._is_around = self.side.kind == sides.AROUND
         self.margin_m = margin_frac * half
+        # the speed barrier on the band: a vehicle that can slow down (module docstring)
+        self.barrier = p.can_hover if barrier is None else barrier
+        self.barrier_gain_1_s = barrier_gain_1_s
+        self.barrier_margin_m = barrier_margin_frac * half
         self.view_margin_rad = math.radians(view_margin_deg)
         self.fill = fill_frac
         self.eta = turn_frac
@@ -324,6 +357,7 @@ class SideVfPlanner:
         self._step_n = 0
         self._guard_turn = 0.0
         self.guard_steps = 0
+        self.barrier_steps = 0          # steps the band barrier slowed the UAV
         self._dir_around = self.fixed_direction
         self._circle = None
         self._circle_at = (nan, nan, nan, nan)
@@ -633,9 +667,13 @@ class SideVfPlanner:
         tn_ = sqrt(Xd * Xd + Yd * Yd)
         cross = (phi1 * Yd - phi2 * Xd) / tn_ if tn_ > 0.0 else 0.0
         if self.guard and (self._guard_turn or self._step_n % 4 == 0 and (
-                abs(cross) > 0.25 * sc or abs(e_psi) > 0.52)):
-            # off its path (a transient): the guard checks the band
+                abs(cross) > 0.25 * sc or abs(e_psi) > 0.52
+                or r_t < self._d_min + self.margin_m or r_t > self._d_max - self.margin_m)):
+            # off its path (a transient), or near an edge: the guard checks the band
             u = self._band_guard(u, psi_d, psi, x0, y0, vte, vtn, vu, uav.yaw_rad)
+        if self.barrier:
+            v_cmd = self._barrier_speed(v_cmd, psi, x0, y0, r_t, vte, vtn,
+                                        estimate.pos_var_m2)
         # the status: the path's centre, radius L (at least R_min) in 5 m steps, rebuilt
         # when the centre moved 2 % of it (for the loiter and the report)
         ce += oe
@@ -656,6 +694,42 @@ class SideVfPlanner:
                                      self.too_fast, self.too_fast_s)
         # the camera on the target: eq. (3)'s bearing θ = atan2(dx, dy)
         return Command(t, u, v_cmd, atan2(-x0, -y0) if r_t > 1e-6 else psi)
+
+    def _barrier_speed(self, v: float, psi: float, x0: float, y0: float, r: float,
+                       vte: float, vtn: float, pos_var: float) -> float:
+        """The speed barrier on the band (module docstring): at most the speed v' at which
+        the range, flying along ψ with the target at its velocity, changes no faster than
+        ṙ ≤ α h_out and ṙ ≥ -α h_in, h the room to the band's edges less the margin
+        (m_b + 2 σ_T, at most three times m_b)."""
+        if r < 1e-6:
+            return v
+        ex, ey = x0 / r, y0 / r
+        c = sin(psi) * ex + cos(psi) * ey           # cos of the heading to the line of sight
+        q = vte * ex + vtn * ey                     # the target's radial speed
+        m = self.barrier_margin_m
+        sd = sqrt(pos_var) if pos_var > 0.0 else 0.0
+        m = m + 2.0 * sd if 2.0 * sd < 2.0 * m else 3.0 * m
+        a = self.barrier_gain_1_s
+        # (flying nearly along the edge, slowing down hardly moves the range)
+        if c > 0.1:
+            lim = (a * (self._d_max - m - r) + q) / c
+        elif c < -0.1:
+            lim = (a * (r - self._d_min - m) - q) / -c
+        else:
+            return v
+        if lim >= v:
+            return v
+        lo = 0.3 * v
+        if lim < lo:
+            if c < 0.0:
+                # a target closing on the UAV faster than that: a slow UAV would turn
+                # away from it slowly; the path and the guard turn it at speed
+                return v
+            # never below 0.3 v: the heading is the course, and a UAV that stops cannot
+            # turn at all
+            lim = lo
+        self.barrier_steps += 1
+        return lim
 
     # --- fast targets ---------------------------------------------------------------------
     def _judge_speed(self, dt: float, v_t: float) -> None:
@@ -850,6 +924,9 @@ class SideVfPlanner:
         c_e, c_n = d * math.sin(self.sigma_rad), d * math.cos(self.sigma_rad)
         hi, lo = p.d_max_m, p.d_min_m
         r_turn = self.r_turn_m
+        u_max = p.u_max_rad_s
+        ux, uy = rx + c_e, ry + c_n         # the UAV from the target
+        turns: dict[int, float] = {}
         lim2 = 2.25 * scale * scale
         nd = len(support)
         kd = nd / TWO_PI
@@ -881,6 +958,18 @@ class SideVfPlanner:
                 far = cr + scale * support[j_out]
                 near = cr - scale * support[j_in]
                 cost += 3.0 * (max(0.0, far - hi) + max(0.0, lo - near))
+                # and the UAV's turn onto the path's heading must keep it in the band
+                e = (hd - psi + math.pi) % TWO_PI - math.pi
+                if e > 0.1 or e < -0.1:
+                    # (the turn's angle in steps of 0.2 rad: each predicted once)
+                    key = int(e * 5.0 + (0.5 if e > 0.0 else -0.5))
+                    over = turns.get(key)
+                    if over is None:
+                        over = turns[key] = self._overrun(
+                            ux, uy, psi, v_cmd, vce, vcn, u_max if e > 0.0 else -u_max,
+                            abs(key) * 0.2 / u_max, lo, hi)
+                    if over > 0.0:
+                        cost += 3.0 * over
                 if cost < best[0]:
                     best = (cost, m, i)
         if best[0] == math.inf:

@@ -315,3 +315,55 @@ def test_the_table_paths_are_not_mirror_symmetric() -> None:
     from planner.relative_paths import LOOP, shape_table
     h = shape_table().support_at(LOOP, 0.4)
     assert np.max(np.abs(h - np.roll(h[::-1], 1))) > 0.3
+
+
+# --- the multicopter's speed barrier on the band -----------------------------------------
+
+def _barrier(pl: SideVfPlanner, r: float, psi_deg: float, closing: float = 0.0,
+             pos_var: float = 0.0) -> float:
+    """The barrier's speed (5 m/s asked) for a UAV due north of the target at range r,
+    heading ψ, the target moving north (towards the UAV) at `closing` m/s."""
+    return pl._barrier_speed(5.0, math.radians(psi_deg), 0.0, r, r, 0.0, closing, pos_var)
+
+
+def test_the_barrier_is_a_multicopters_only() -> None:
+    assert SideVfPlanner(MULTICOPTER).barrier and not SideVfPlanner(FIXEDWING).barrier
+    assert not SideVfPlanner(MULTICOPTER, barrier=False).barrier
+    with pytest.raises(ConfigError):
+        SideVfPlanner(MULTICOPTER, barrier="yes")
+
+
+def test_the_barrier_slows_a_uav_flying_out_near_the_outer_edge() -> None:
+    pl = SideVfPlanner(MULTICOPTER)
+    m = pl.barrier_margin_m                                  # 0.15 of 15 m
+    assert m == pytest.approx(2.25)
+    # far from the edges, or flying along the edge: the speed asked
+    assert _barrier(pl, 30.0, 0.0) == 5.0
+    assert _barrier(pl, 44.0, 90.0) == 5.0
+    # flying straight out 3 m inside the margin: ṙ = v ≤ α h = 1/s × 3 m
+    assert _barrier(pl, 45.0 - m - 3.0, 0.0) == pytest.approx(3.0)
+    # at 60° from the line of sight, v cos 60° ≤ α h
+    assert _barrier(pl, 45.0 - m - 1.0, 60.0) == pytest.approx(2.0)
+    # a target coming towards the UAV lets it fly out faster by its radial speed
+    assert _barrier(pl, 45.0 - m - 1.0, 0.0, closing=1.0) == pytest.approx(2.0)
+    # and one moving away makes it slower
+    assert _barrier(pl, 45.0 - m - 3.0, 0.0, closing=-1.0) == pytest.approx(2.0)
+    # never below 0.3 v (the heading is the course: a stopped UAV cannot turn)
+    assert _barrier(pl, 45.0, 0.0) == pytest.approx(1.5)
+    # the estimate's uncertainty widens the margin by 2 σ, to 3 m_b at most
+    assert _barrier(pl, 45.0 - m - 3.0, 0.0, pos_var=0.25) == pytest.approx(2.0)
+    # (σ = 10 m: the margin is 3 m_b = 6.75 m, so 2.5 m of room are left here)
+    assert _barrier(pl, 45.0 - m - 7.0, 0.0, pos_var=100.0) == pytest.approx(2.5)
+
+
+def test_the_barrier_slows_a_uav_flying_in_unless_the_target_closes_fast() -> None:
+    pl = SideVfPlanner(MULTICOPTER)
+    m = pl.barrier_margin_m
+    # flying straight in 2 m outside the inner margin: v ≤ α h = 2 m/s
+    assert _barrier(pl, 15.0 + m + 2.0, 180.0) == pytest.approx(2.0)
+    # a target moving away lets it fly in faster
+    assert _barrier(pl, 15.0 + m + 0.5, 180.0, closing=-2.0) == pytest.approx(2.5)
+    # a target closing at 3 m/s: no speed keeps the range, and a slow UAV would turn
+    # away slowly: the speed asked (the path and the guard turn it)
+    assert _barrier(pl, 15.0 + m + 2.0, 180.0, closing=3.0) == 5.0
+    assert pl.barrier_steps == 2
