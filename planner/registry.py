@@ -31,10 +31,12 @@ SIDE_PLANNERS: frozenset[str] = frozenset({"side-vf"})
 
 #: The planner `fly` and `simulate` fly by default: acs-vf, which holds the band in every
 #: flight measured (and orbits the target). side-vf keeps a viewing side in every pure
-#: simulation of the standard suite but, flown in real time through MAVSDK on a loaded
-#: 2-core machine, left the band (0.74 of the time with the fixed wing in an 8 m/s wind,
-#: 0.91-0.94 with the multicopter), where the same flights on a quiet machine held it:
-#: it is the default as soon as a side is asked for (`side_default`), not before.
+#: simulation of the standard suite (seeds 0-2) and, since its band barrier, held the
+#: band in the loaded test suite's flights too, but it leaves the band when a fast
+#: target (a cyclist, a runner) speeds up from rest (0.926-1.000 in band over 10 seeds,
+#: where acs-vf holds 1.000), and in wind a fixed wing's view widens: it is the default
+#: as soon as a side is asked for (`side_default`), not before (README, "Why acs-vf is
+#: still fly's default").
 DEFAULT_PLANNER = "acs-vf"
 
 #: The planner flown when a viewing side is asked for and no planner is named.

@@ -1,4 +1,4 @@
-"""`side-vf`: see the target from one side (ours; the default of `fly`).
+"""`side-vf`: see the target from one side (ours; `fly` flies it when a side is asked for).
 
 The paper's circles sit beside the target (eq. 11, corrected in DESIGN.md section 3), so
 the target is seen from one side; but they are re-planned as the target moves. Here the
@@ -104,8 +104,10 @@ velocity w = v_C + k (C - P) (k = chase_gain_1_s, 0.4/s), within its top speed (
 direction kept), its heading to w at k_ψ within ±min(u_max, a_max / v), slowing down while
 the heading is far off (to turn tighter); below chase_off_frac v (0.65) a path at cruise
 is chosen and entered afresh (status mode "standoff" while chasing; not counted as a
-circle: the centre and the side are the same). Measured: cyclist (8 m/s) and runner-fast
-(10 m/s) 0.99 in band, view spread 41-44° (seed 0); the standard scenarios (at most
+circle: the centre and the side are the same). Measured (seeds 0-9, with the band
+barrier below): cyclist (8 m/s) 0.964-1.000 in band and runner-fast (10 m/s) 0.926-1.000,
+view spread at most 65°; short as the target speeds up from rest (the loop carries the
+UAV away, and the chase starts with a half turn to fly); the standard scenarios (at most
 0.7 v) never chase. A target faster than the UAV's top speed (its low-passed speed above
 max_speed_m_s, until below 0.95 of it; a fixed wing's constant airspeed) is reported
 (status.target_too_fast, target_too_fast_s the time in all): any vehicle then chases C at

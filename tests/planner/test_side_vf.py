@@ -175,7 +175,7 @@ def test_around_orbits_the_target() -> None:
 #: The one shortened case whose view leaves the sector: in this noise realization the
 #: fixed wing's first seconds (the estimate's velocity still settling) end at the band's
 #: inner edge, the guard turns it away round the target and the centre follows it back
-#: (README, "What this says": 4 of 98 realizations fail).
+#: (README, "Beyond seeds 0-2": the transients between paths).
 _KNOWN_VIEW_SHORTFALL = {("fixedwing", "random")}
 
 
