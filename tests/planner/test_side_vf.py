@@ -367,3 +367,34 @@ def test_the_barrier_slows_a_uav_flying_in_unless_the_target_closes_fast() -> No
     # away slowly: the speed asked (the path and the guard turn it)
     assert _barrier(pl, 15.0 + m + 2.0, 180.0, closing=3.0) == 5.0
     assert pl.barrier_steps == 2
+
+
+def test_a_multicopter_entering_anywhere_well_inside_the_band_stays_in_it() -> None:
+    """Started 7-8 m or more inside the band's edges (22-38 m), at any bearing, heading at
+    the target, away from it or across, the target at rest or walking: the entry onto the
+    first path (its point chosen with the turn onto it predicted), the guard near the
+    edges and the speed barrier keep the range in the band. Without them (the parent of
+    the barrier's commit) 3 of these 144 starts left it (7 of 960 on a finer grid), all
+    turned away from a walking target, out to 46.1 m."""
+    from planner.models import step_uav
+    p, dt = MULTICOPTER, 0.05
+    bad = []
+    for r0 in (22.0, 30.0, 38.0):
+        for brg in range(0, 360, 60):
+            for off in (0.0, 90.0, -90.0, 180.0):
+                for vt in (0.0, 1.5):
+                    pl = SideVfPlanner(p)
+                    b = math.radians(brg)
+                    e, n = r0 * math.sin(b), r0 * math.cos(b)
+                    uav = UavState(0.0, e, n, math.atan2(-e, -n) + math.radians(off),
+                                   p.cruise_speed_m_s)
+                    lo, hi = math.inf, 0.0
+                    for k in range(int(30.0 / dt)):
+                        t = k * dt
+                        cmd = pl.step(uav, _est(t, 0.0, vt * t, 0.0, vt), NO_MEAS)
+                        uav = step_uav(uav, p, cmd.heading_rate_rad_s, cmd.speed_m_s, dt)
+                        r = math.hypot(uav.east_m, uav.north_m - vt * (t + dt))
+                        lo, hi = min(lo, r), max(hi, r)
+                    if lo < p.d_min_m or hi > p.d_max_m:
+                        bad.append((r0, brg, off, vt, round(lo, 1), round(hi, 1)))
+    assert not bad, bad
