@@ -52,21 +52,21 @@ Transitions without a jump: a new path (the start, another family, a frame that 
 turn more than 60°, as in a U-turn) is entered at the point whose heading fits the UAV's
 (cost |δ| + R_min (1 - cos Δψ) + 3 × the band overrun of the path moved by δ + 3 × that
 of the UAV's turn onto the point's heading, predicted as the guard's), shifted by the
-offset δ that puts
-the UAV exactly on it; δ then slides back to 0 (δ̇ = -δ / (2 L / v), at most 0.15 v).
-The frame turns to ψ_C + ε at most at 0.25 u_max (and, for a multicopter, slowly enough
-that the path's far points move at most 0.3 v: measured).
+offset δ that puts the UAV exactly on it; δ then slides back to 0 (δ̇ = -δ / (2 L / v),
+at most 0.15 v). The frame turns to ψ_C + ε at most at 0.25 u_max (and, for a
+multicopter, slowly enough that the path's far points move at most 0.3 v: measured).
 
 A last-resort guard on the band, while the UAV is off its path (cross-track over L/4 or
-heading error over 30°) or within the margin m of an edge: predicted over 2 / u_max with the target at constant velocity,
-if turning to ψ_d and holding it would leave [D_min, D_max] and a full turn either way
-would not (or less), the full turn is flown (the one that moves the view towards σ). A
-fixed wing's turns are predicted relative to the air, drifting with the wind (its
-estimate: the ground velocity less the airspeed along the nose, low-passed over 5 s; 0
-in the pure simulation, where the nose is the course). Measured through MAVSDK on the
-PX4-like fixed wing in an 8 m/s wind, 120 s, quiet machine: `straight` 0.936 in band
-before, 1.000 after (but the view swept 186°, where it kept 67°); `turn` and `u-turn`
-1.000 both (largest range 599 m before, 542 m after on the u-turn).
+heading error over 30°) or within the margin m of an edge: predicted over 2 / u_max with
+the target at constant velocity, if turning to ψ_d and holding it would leave [D_min,
+D_max] and a full turn either way would not (or less), the full turn is flown (the one
+that moves the view towards σ). A fixed wing's turns are predicted relative to the air,
+drifting with the wind (its estimate: the ground velocity less the airspeed along the
+nose, low-passed over 5 s; 0 in the pure simulation, where the nose is the course).
+Measured through MAVSDK on the PX4-like fixed wing in an 8 m/s wind, 120 s, quiet
+machine: `straight` 0.936 in band before, 1.000 after (but the view swept 186°, where it
+kept 67°); `turn` and `u-turn` 1.000 both (largest range 599 m before, 542 m after on the
+u-turn).
 
 A speed barrier on the band, for a vehicle that can slow down (a multicopter; `barrier`):
 the range's rate flying along ψ at speed v', the target at its velocity, is kept within
@@ -181,7 +181,8 @@ class SideVfPlanner:
                  "_d_min", "_dir_around", "_family_since", "_guard_turn", "_is_around",
                  "_path", "_path_raw", "_pending", "_pending_since", "_scale_target",
                  "_status", "_step_n", "_t_last", "_table", "_tilt_idx", "_tilts",
-                 "_transfers", "_u_max", "barrier", "barrier_gain_1_s", "barrier_margin_m", "barrier_steps", "_v0", "_vtf", "_want_fixed", "auto_rad",
+                 "_transfers", "_u_max", "_v0", "_vtf", "_want_fixed", "auto_rad",
+                 "barrier", "barrier_gain_1_s", "barrier_margin_m", "barrier_steps",
                  "centre", "choice_interval_s", "course_c_rad", "course_rad", "d_m",
                  "dwell_s", "eta", "families", "family", "fill", "fixed_direction",
                  "frame_jump_rad", "frame_rad", "frame_rate_max_rad_s",
@@ -709,8 +710,7 @@ class SideVfPlanner:
         c = sin(psi) * ex + cos(psi) * ey           # cos of the heading to the line of sight
         q = vte * ex + vtn * ey                     # the target's radial speed
         m = self.barrier_margin_m
-        sd = sqrt(pos_var) if pos_var > 0.0 else 0.0
-        m = m + 2.0 * sd if 2.0 * sd < 2.0 * m else 3.0 * m
+        m = min(m + 2.0 * sqrt(pos_var), 3.0 * m) if pos_var > 0.0 else m
         a = self.barrier_gain_1_s
         # (flying nearly along the edge, slowing down hardly moves the range)
         if c > 0.1:
