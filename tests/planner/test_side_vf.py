@@ -106,14 +106,18 @@ def test_no_estimate_holds_the_heading() -> None:
 # --- the geometry: the path beside the target ----------------------------------------
 
 def _ideal(profile: VehicleProfile, side: str, duration_s: float, target_speed_frac: float,
-           start_bearing_deg: float = 225.0, set_side_at: tuple[float, str] | None = None):
+           start_bearing_deg: float = 225.0, set_side_at: tuple[float, str] | None = None,
+           start_range_m: float | None = None, start_heading_deg: float = 0.0):
     """A perfect estimate and the exact kinematics (eq. 4 with the planner's u): the
-    target straight north at target_speed_frac v. Returns (planner, ranges, views)."""
+    target straight north at target_speed_frac v; the UAV starts at the band's centre
+    (or start_range_m) on start_bearing_deg, heading start_heading_deg. Returns
+    (planner, ranges, views)."""
     from planner.models import step_uav
     pl = SideVfPlanner(profile, side=side)
-    d = profile.band_centre_m
+    d = profile.band_centre_m if start_range_m is None else start_range_m
     b = math.radians(start_bearing_deg)
-    uav = UavState(0.0, d * math.sin(b), d * math.cos(b), 0.0, profile.cruise_speed_m_s)
+    uav = UavState(0.0, d * math.sin(b), d * math.cos(b), math.radians(start_heading_deg),
+                   profile.cruise_speed_m_s)
     vt = target_speed_frac * profile.cruise_speed_m_s
     dt = 0.05
     rng, view = [], []
@@ -376,25 +380,16 @@ def test_a_multicopter_entering_anywhere_well_inside_the_band_stays_in_it() -> N
     edges and the speed barrier keep the range in the band. Without them (the parent of
     the barrier's commit) 3 of these 144 starts left it (7 of 960 on a finer grid), all
     turned away from a walking target, out to 46.1 m."""
-    from planner.models import step_uav
-    p, dt = MULTICOPTER, 0.05
+    p = MULTICOPTER
     bad = []
     for r0 in (22.0, 30.0, 38.0):
         for brg in range(0, 360, 60):
             for off in (0.0, 90.0, -90.0, 180.0):
-                for vt in (0.0, 1.5):
-                    pl = SideVfPlanner(p)
-                    b = math.radians(brg)
-                    e, n = r0 * math.sin(b), r0 * math.cos(b)
-                    uav = UavState(0.0, e, n, math.atan2(-e, -n) + math.radians(off),
-                                   p.cruise_speed_m_s)
-                    lo, hi = math.inf, 0.0
-                    for k in range(int(30.0 / dt)):
-                        t = k * dt
-                        cmd = pl.step(uav, _est(t, 0.0, vt * t, 0.0, vt), NO_MEAS)
-                        uav = step_uav(uav, p, cmd.heading_rate_rad_s, cmd.speed_m_s, dt)
-                        r = math.hypot(uav.east_m, uav.north_m - vt * (t + dt))
-                        lo, hi = min(lo, r), max(hi, r)
-                    if lo < p.d_min_m or hi > p.d_max_m:
-                        bad.append((r0, brg, off, vt, round(lo, 1), round(hi, 1)))
+                for frac in (0.0, 0.3):                     # at rest, walking at 1.5 m/s
+                    # heading `off` from straight at the target
+                    _, rng, _ = _ideal(p, "auto", 30.0, frac, brg, start_range_m=r0,
+                                       start_heading_deg=brg + 180.0 + off)
+                    if rng.min() < p.d_min_m or rng.max() > p.d_max_m:
+                        bad.append((r0, brg, off, frac, round(rng.min(), 1),
+                                    round(rng.max(), 1)))
     assert not bad, bad
