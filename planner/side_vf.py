@@ -98,21 +98,37 @@ target by the shorter way (the sign of wrap(σ_want - σ)) at the rate that keep
 
 Fast targets (issue 15): a path flown at cruise cannot follow a centre moving near the
 UAV's speed. A multicopter that may fly faster than its cruise (max_speed_m_s, PX4's
-MPC_XY_VEL_MAX) therefore holds C itself while |v_C| is fast (low-passed over 3 s or
-over 1 s, whichever is higher): above chase_on_frac v (0.8, 4 m/s) it flies the ground
-velocity w = v_C + k (C - P) (k = chase_gain_1_s, 0.4/s), within its top speed (the
-direction kept), its heading to w at k_ψ within ±min(u_max, a_max / v), slowing down while
-the heading is far off (to turn tighter); below chase_off_frac v (0.65) a path at cruise
-is chosen and entered afresh (status mode "standoff" while chasing; not counted as a
-circle: the centre and the side are the same). Measured (seeds 0-9, with the band
-barrier below): cyclist (8 m/s) 0.964-1.000 in band and runner-fast (10 m/s) 0.926-1.000,
-view spread at most 65°; short as the target speeds up from rest (the loop carries the
-UAV away, and the chase starts with a half turn to fly); the standard scenarios (at most
-0.7 v) never chase. A target faster than the UAV's top speed (its low-passed speed above
-max_speed_m_s, until below 0.95 of it; a fixed wing's constant airspeed) is reported
-(status.target_too_fast, target_too_fast_s the time in all): any vehicle then chases C at
-its top speed, the camera on the target, falling behind on its track (a fixed wing at
-its airspeed); the range leaves the band until the target slows down.
+MPC_XY_VEL_MAX) therefore holds C itself while |v_C| is fast: above chase_on_frac v
+(0.8, 4 m/s) it flies the ground velocity w = v_C' + k (C - P) (k = chase_gain_1_s,
+0.4/s), within its top speed (the direction kept), its heading to w at k_ψ within
+±min(u_max, a_max / v), slowing down while the heading is far off (to turn tighter); once
+|v_C| is below chase_off_frac v (0.65), and the chase is chase_min_s (3 s) old, a path at
+cruise is chosen and entered afresh (status mode "standoff" while chasing; not counted as
+a circle: the centre and the side are the same). A target speeding up from rest is where
+this goes wrong: the estimate's speed lags the target's by 1-2 s at 1 m/s², a path's loop
+meanwhile carries the UAV round against the target's course, and the chase then starts
+with a half turn to fly (π s at 1 rad/s, the target running on). Three measures, each
+measured on cyclist and runner-fast (seeds 0-39):
+- the chase begins on |v_C| as it will be chase_lead_s (4 s) ahead: |v_C| + (a - 0.3)
+  chase_lead_s, a the rate of |v_C| (its lead over its 1 s low-pass, low-passed over
+  0.5 s; 0.3 m/s² is the estimate's noise about a walker), not in the estimate's first
+  2 s (its transient: 3.9 m/s at 0.6 s for a target at rest). |v_C| itself is the higher
+  of its 3 s and 1 s low-passes;
+- while chasing, v_C' = v_C + chase_lag_s (1 s) times its rate (the estimate's lag);
+- about a target at rest (|v_C| low-passed over 3 s below 0.15 v) the path is flown at
+  rest_speed_frac (0.5) of the cruise, rising linearly to the cruise at 0.15 v: when the
+  target starts, half as much range has been swept before the estimate shows it. Without
+  it a runner leaving a light left the band in 18 of the 80 runs (out to 51 m).
+Runs below 0.99 in band: 46 of 80 before (worst 0.926, out to 71 m), 0 after (worst
+0.9963; seeds 40-59, held out, 0 of 40, all 1.000); view spread at most 65°. The walkers
+of the standard suite (0.5 m/s²) now start a chase in 31 of 240 runs (straight-fast, at
+0.7 v, chases throughout once it has begun: view spread 2°); runs below 0.999 in band or
+over 100° of view, seeds 0-19, auto and `sw±25` sides: 15 of 280 before, 9 after.
+A target faster than the UAV's top speed (its low-passed speed above max_speed_m_s, until
+below 0.95 of it; a fixed wing's constant airspeed) is reported (status.target_too_fast,
+target_too_fast_s the time in all): any vehicle then chases C at its top speed, the
+camera on the target, falling behind on its track (a fixed wing at its airspeed); the
+range leaves the band until the target slows down.
 
 Circles counted (status.circles_planned; a moving path counts once): 1 for the first;
 +1 for every move of the centre that began with the side more than `hysteresis_deg` (20°)
@@ -140,6 +156,18 @@ from planner.models import UavState, VehicleProfile, clamp, judge_too_fast
 from planner.relative_paths import FAMILIES, LOOP, TABLE_SAMPLES, sampled_path, shape_table
 
 log = logging.getLogger(__name__)
+
+#: The estimate's first seconds (s) do not start a chase: its velocity is still the
+#: filter's transient (measured: 3.9 m/s at 0.6 s for a target at rest).
+SETTLE_S = 2.0
+#: A rate of the centre's speed below this (m/s²) is not taken as speeding up: the
+#: estimate's noise about a steady target.
+ACCEL_FLOOR_M_S2 = 0.3
+#: A target slower than this fraction of the cruise (its speed low-passed over 3 s) is at
+#: rest for `rest_speed_frac`; the speed ramps back to the cruise up to it.
+REST_SPEED_FRAC = 0.15
+#: The rate of the centre's speed is low-passed this long (s) against the estimate's noise.
+ACCEL_TAU_S = 0.5
 
 #: The fixed wing's wind estimate is low-passed this long (s): over a turn the ground
 #: speed swings by twice the wind, and the estimate must not follow that.
@@ -170,7 +198,8 @@ class SideVfPlanner:
       0.3 multicopter);
     - `direction` (None: chosen from the pose; +1 a loop as generated (clockwise), -1);
     - `chase` (True), `chase_on_frac` (0.8), `chase_off_frac` (0.65), `chase_gain_1_s`
-      (0.4): the chase of a fast target (module docstring);
+      (0.4), `chase_lead_s` (4; 0: no lead), `chase_lag_s` (1), `chase_min_s` (3),
+      `rest_speed_frac` (0.5; 1: none): the chase of a fast target (module docstring);
     - `barrier` (a vehicle that can hover), `barrier_gain_1_s` (α, 1), `barrier_margin_frac`
       (m_b / band half-width, 0.15): the speed barrier on the band (module docstring).
     """
@@ -194,7 +223,9 @@ class SideVfPlanner:
                  "tau_course_s", "theta", "tilt_max_rad", "tilt_rad",
                  "v_course_min_m_s", "view_margin_rad", "can_speed_up", "chase_on_m_s",
                  "chase_off_m_s", "chase_gain_1_s", "v_top_m_s", "chasing", "too_fast",
-                 "too_fast_s", "_too_fast_t", "_vc_fast", "wind")
+                 "too_fast_s", "_too_fast_t", "_vc_fast", "wind", "chase_lead_s",
+                 "chase_lag_s", "chase_min_s", "rest_speed_frac", "_vt1", "_t_first",
+                 "_chase_since", "_acc_f")
 
     def __init__(self, profile: VehicleProfile, *, side: str | sides.Side = "auto",
                  margin_frac: float = 0.2, view_margin_deg: float = 5.0,
@@ -211,7 +242,9 @@ class SideVfPlanner:
                  guard_lag_s: float | None = None, recapture_deg: float = 90.0,
                  direction: int | None = None, chase: bool = True,
                  chase_on_frac: float = 0.8, chase_off_frac: float = 0.65,
-                 chase_gain_1_s: float = 0.4, barrier: bool | None = None,
+                 chase_gain_1_s: float = 0.4, chase_lead_s: float = 4.0,
+                 chase_lag_s: float = 1.0, chase_min_s: float = 3.0,
+                 rest_speed_frac: float = 0.5, barrier: bool | None = None,
                  barrier_gain_1_s: float = 1.0, barrier_margin_frac: float = 0.15) -> None:
         self.profile = p = profile
         for nm, v, lo, hi in (("margin_frac", margin_frac, 0.0, 0.9),
@@ -230,6 +263,10 @@ class SideVfPlanner:
                               ("chase_on_frac", chase_on_frac, 0.1, 10.0),
                               ("chase_off_frac", chase_off_frac, 0.05, 10.0),
                               ("chase_gain_1_s", chase_gain_1_s, 0.01, 10.0),
+                              ("chase_lead_s", chase_lead_s, 0.0, 60.0),
+                              ("chase_lag_s", chase_lag_s, 0.0, 10.0),
+                              ("chase_min_s", chase_min_s, 0.0, 600.0),
+                              ("rest_speed_frac", rest_speed_frac, 0.1, 1.0),
                               ("barrier_gain_1_s", barrier_gain_1_s, 0.01, 10.0),
                               ("barrier_margin_frac", barrier_margin_frac, 0.0, 0.9)):
             if not (isinstance(v, (int, float)) and not isinstance(v, bool)
@@ -313,6 +350,10 @@ class SideVfPlanner:
         self.chase_on_m_s = chase_on_frac * v0 if self.can_speed_up else math.inf
         self.chase_off_m_s = chase_off_frac * v0 if self.can_speed_up else math.inf
         self.chase_gain_1_s = chase_gain_1_s
+        self.chase_lead_s = float(chase_lead_s)
+        self.chase_lag_s = float(chase_lag_s)
+        self.chase_min_s = float(chase_min_s)
+        self.rest_speed_frac = float(rest_speed_frac)
         self.v_top_m_s = p.max_speed_m_s
         self.r_turn_m = p.min_turn_radius_m
         # the largest turn rate of the path: η min(u_max, a_max / v) (a multicopter
@@ -369,6 +410,10 @@ class SideVfPlanner:
         self.too_fast_s = 0.0           # for how long, in all
         self._too_fast_t = nan          # the time of the last judgement
         self._vc_fast = nan             # |v_C| low-passed over 1 s
+        self._vt1 = (nan, nan)          # the target's velocity low-passed over 1 s
+        self._t_first = nan             # the time of the first valid estimate
+        self._chase_since = nan         # when the chase began
+        self._acc_f = 0.0
         #: a fixed wing's wind estimate (east, north, m/s): the ground velocity less the
         #: airspeed along the nose, low-passed over WIND_TAU_S (0 without a yaw)
         self.wind = (0.0, 0.0)
@@ -484,7 +529,7 @@ class SideVfPlanner:
         # at cruise, or the target faster than the UAV's top speed
         self._judge_speed(dt, sqrt(fe * fe + fn * fn))
         fce, fcn = fe + d * sd * cs, fn - d * sd * ss
-        spc = sqrt(fce * fce + fcn * fcn)
+        spc = sp3 = sqrt(fce * fce + fcn * fcn)
         # and |v_C| low-passed over 1 s only: a target that speeds up is chased in time
         vcf = self._vc_fast
         vc_now = sqrt(vce * vce + vcn * vcn)
@@ -492,15 +537,53 @@ class SideVfPlanner:
         self._vc_fast = vcf
         if vcf > spc:
             spc = vcf
+        # the target's velocity low-passed over 1 s: its lag behind the estimate is the
+        # estimate's rate times 1 s (for the chase's lead)
+        g1e, g1n = self._vt1
+        if g1e != g1e:
+            g1e, g1n = vte, vtn
+            self._t_first = t
+        elif dt > 0.0:
+            a1 = dt / (1.0 + dt)
+            g1e += a1 * (vte - g1e)
+            g1n += a1 * (vtn - g1n)
+        self._vt1 = (g1e, g1n)
+        lead = spc
+        if self.can_speed_up and self.chase_lead_s > 0.0 and t - self._t_first >= SETTLE_S:
+            # speeding up: the chase begins on |v_C| chase_lead_s ahead; its rate a is
+            # (|v_C| - its 1 s low-pass) / 1 s, low-passed over ACCEL_TAU_S, less the floor
+            acc = self._acc_f
+            if dt > 0.0:
+                acc += dt / (ACCEL_TAU_S + dt) * ((vc_now - vcf) / 1.0 - acc)
+                self._acc_f = acc
+            acc -= ACCEL_FLOOR_M_S2
+            if acc > 0.0:
+                ahead = vc_now + acc * self.chase_lead_s
+                if ahead > lead:
+                    lead = ahead
         if self.chasing:
-            if spc < self.chase_off_m_s and not self.too_fast:
+            if spc < self.chase_off_m_s and lead < self.chase_off_m_s and not self.too_fast \
+                    and t - self._chase_since >= self.chase_min_s:
                 self._leave_chase()
-        elif spc > self.chase_on_m_s or self.too_fast:
+        elif lead > self.chase_on_m_s or self.too_fast:
             self.chasing = True
+            self._chase_since = t
             log.debug("side-vf: the centre moves at %.1f m/s: chase", spc)
         if self.chasing:
+            if self.can_speed_up:
+                # the estimate lags the target by about a second when it speeds up or
+                # turns: v_C led by chase_lag_s times its rate (its change over the last
+                # second, the lag of the 1 s low-pass)
+                vce += self.chase_lag_s * (vte - g1e)
+                vcn += self.chase_lag_s * (vtn - g1n)
             return self._step_chase(ue, un, psi, vu, t, ce, cn, vce, vcn, x0, y0, r_t)
         v_cmd = self._v0
+        if self.can_speed_up and sp3 < REST_SPEED_FRAC * v_cmd \
+                and t - self._t_first >= SETTLE_S:
+            # about a target at rest, slower (module docstring): when it starts, less
+            # range has been swept before the estimate shows it moving
+            rf = self.rest_speed_frac
+            v_cmd *= rf + (1.0 - rf) * sp3 / (REST_SPEED_FRAC * v_cmd)
         vc2 = vce * vce + vcn * vcn
         if vc2 > 0.64 * v_cmd * v_cmd:
             # a multicopter speeds up so that the centre never exceeds 0.8 of its speed

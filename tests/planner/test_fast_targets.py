@@ -57,15 +57,69 @@ def test_fast_scenarios_hold_the_band_and_a_side(name: str) -> None:
 
 @pytest.mark.parametrize("seed", range(5))
 @pytest.mark.parametrize("name", list(FAST_SCENARIOS))
-def test_the_default_planner_follows_fast_targets(name: str, seed: int) -> None:
-    """fly's default planner (acs-vf) chases a cyclist (8 m/s) and a fast runner (10 m/s):
-    without the chase it looped round each bend at speed and held the band 0.86 and
-    0.65 of the time."""
+@pytest.mark.parametrize("planner", FAST_PLANNERS)
+def test_fast_targets_are_followed(planner: str, name: str, seed: int) -> None:
+    """fly's default planner and side-vf chase a cyclist (8 m/s) and a fast runner
+    (10 m/s). Without the chase acs-vf looped round each bend at speed and held the band
+    0.86 and 0.65 of the time; side-vf, before its chase led the estimate and it slowed
+    down about a target at rest, fell to 0.937 (runner-fast, seed 0) as the target sped
+    up from rest."""
     from t3p_mission.simrun import Case, run_case
-    m = run_case(Case(DEFAULT_PLANNER, "multicopter", scenario=name, seed=seed))
+    m = run_case(Case(planner, "multicopter", scenario=name, seed=seed))
     assert m["rd_in_band_frac"] >= 0.99, m
     assert m["target_too_fast_s"] == 0.0, m
     assert m["mean_speed_m_s"] > 0.8 * FAST_SCENARIOS[name], m
+
+
+def _start_from_rest(rest_s: float = 20.0):
+    """A runner at rest for rest_s, then away at 1 m/s² to 10 m/s, straight on."""
+    return _integrate_legs("runner from rest", [Leg(rest_s, 0.0), Leg(60.0, 10.0)], 1.0, 0.02)
+
+
+def _first_chase(params: dict) -> tuple[float, float]:
+    """side-vf about _start_from_rest: (the target's true speed when the chase began, the
+    time in band)."""
+    track = _start_from_rest()
+    cfg = SimConfig(profile=MULTICOPTER, duration_s=track.duration_s)
+    core = ControlCore(CoreConfig(MULTICOPTER, SIDE_PLANNER, params, dt_s=cfg.dt_s,
+                                  estimator=cfg.estimator))
+    began = [math.nan]
+
+    def on_step(k, uav, meas, out, tgt):
+        if core.planner.chasing and began[0] != began[0]:
+            began[0] = math.hypot(tgt.vel_east_m_s, tgt.vel_north_m_s)
+
+    res = run_simulation(core, track, cfg, np.random.default_rng(0), on_step=on_step)
+    return began[0], res.metrics["rd_in_band_frac"]
+
+
+def test_side_vf_chases_a_target_speeding_up_from_rest_in_time() -> None:
+    """The estimate's speed lags a target speeding up at 1 m/s² by 1-2 s: on its speed
+    alone the chase begins when the target runs at 6.05 m/s (measured); led 4 s ahead, at
+    3.35 m/s, before the target reaches the chase's 4 m/s."""
+    v_lead, band = _first_chase({})
+    v_late, _ = _first_chase({"chase_lead_s": 0.0})
+    assert v_lead < 4.0 < v_late, (v_lead, v_late)
+    assert band >= 0.99
+
+
+def test_side_vf_flies_slower_about_a_target_at_rest() -> None:
+    """About a target at rest a multicopter flies its path at rest_speed_frac (0.5) of
+    the cruise, a little faster as the estimate's noise gives the target a speed (the
+    speed ramps to the cruise at 0.15 of it); the fixed wing keeps its airspeed."""
+    from planner.scenarios import make_scenario
+    v0 = MULTICOPTER.cruise_speed_m_s
+    track = make_scenario("stationary", MULTICOPTER, seed=0, duration_s=60.0)
+    for params, lo, hi in (({}, 0.5, 0.6), ({"rest_speed_frac": 1.0}, 1.0, 1.0)):
+        res = _run(MULTICOPTER, track, params=params)
+        v = res.traces["speed_cmd_m_s"][res.traces["t_s"] > 10.0]
+        # (the band barrier may slow it further, never speed it up)
+        assert lo * v0 - 1e-9 <= np.median(v) <= hi * v0 + 1e-9, (params, np.median(v))
+        assert v.max() <= max(hi, 0.8) * v0 + 1e-9, (params, v.max())
+        assert res.metrics["rd_in_band_frac"] == 1.0
+    track = make_scenario("stationary", FIXEDWING, seed=0, duration_s=120.0)
+    assert np.allclose(_run(FIXEDWING, track).traces["speed_cmd_m_s"],
+                       FIXEDWING.cruise_speed_m_s)
 
 
 @pytest.mark.parametrize("scenario", ["straight-fast", "stop-and-go", "random"])
