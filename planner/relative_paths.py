@@ -287,6 +287,15 @@ class ShapeTable:
             e = self._entries[(family, i)] = (sh, factors, sh.samples.tolist())
         return e
 
+    def fill(self) -> ShapeTable:
+        """Build every entry now (74, about 0.2 s here): a planner then never builds one
+        inside a control step (about 3 ms each), and the table's memory is all taken up
+        front."""
+        for family in FAMILIES:
+            for i in range(len(self.rhos)):
+                self._entry(family, i)
+        return self
+
     def shape(self, family: str, i: int) -> Shape:
         return self._entry(family, i)[0]
 
@@ -340,8 +349,8 @@ _TABLE: ShapeTable | None = None
 
 
 def shape_table() -> ShapeTable:
-    """The table shared by the planners of a process."""
+    """The table shared by the planners of a process, filled when first asked for."""
     global _TABLE
     if _TABLE is None:
-        _TABLE = ShapeTable()
+        _TABLE = ShapeTable().fill()
     return _TABLE
