@@ -2,7 +2,7 @@
 
 `ctppa` is the paper's ACS-CTPPA, implemented faithfully; `lgvf` and `mpc` are the
 comparison planners; further names are measured variants of our own. `side-vf`, the
-default of `fly`, is the one that keeps a chosen viewing side (planner.side): its
+default of `fly` and `simulate`, keeps a chosen viewing side (planner.side): its
 `side` parameter; `planner_has_side` says which planners take one.
 """
 
@@ -29,26 +29,25 @@ PLANNERS: dict[str, str] = {
 #: side their own method gives (ctppa's circles beside the target, lgvf's orbit).
 SIDE_PLANNERS: frozenset[str] = frozenset({"side-vf"})
 
-#: The planner `fly` and `simulate` fly by default: acs-vf, which holds the band in every
-#: flight measured (and orbits the target). side-vf keeps a viewing side in every pure
-#: simulation of the standard suite (seeds 0-2) and, since its band barrier, held the
-#: band in the loaded test suite's flights too, but it leaves the band when a fast
-#: target (a cyclist, a runner) speeds up from rest (0.926-1.000 in band over 10 seeds,
-#: where acs-vf holds 1.000), and in wind a fixed wing's view widens: it is the default
-#: as soon as a side is asked for (`side_default`), not before (README, "Why acs-vf is
-#: still fly's default").
-DEFAULT_PLANNER = "acs-vf"
+#: The planner `fly` and `simulate` fly by default: side-vf, which keeps the band and one
+#: viewing side (issue 12). It held the band and the side in every pure simulation of the
+#: standard suite (seeds 0-2, both profiles) and follows a cyclist and a runner (issue 15:
+#: 0.9963-1.000 in band over seeds 0-39, since its chase leads the estimate). acs-vf, the
+#: default before it, orbits the target (its view sweeps 360°) and stays for those who want
+#: that (`--planner acs-vf`, or `--side around` with side-vf).
+DEFAULT_PLANNER = "side-vf"
 
-#: The planner flown when a viewing side is asked for and no planner is named.
+#: The planner flown when a viewing side is asked for and no planner is named (the
+#: default itself).
 SIDE_PLANNER = "side-vf"
 
 
 def side_default(side: str) -> str:
-    """The planner to fly for viewing side `side` when none is named: SIDE_PLANNER for
-    a side other than auto, else DEFAULT_PLANNER (BadInputError for a side not
-    understood)."""
-    from planner.side import AUTO, parse_side
-    return DEFAULT_PLANNER if parse_side(side).kind == AUTO else SIDE_PLANNER
+    """The planner to fly for viewing side `side` when none is named: SIDE_PLANNER
+    (BadInputError for a side not understood)."""
+    from planner.side import parse_side
+    parse_side(side)
+    return SIDE_PLANNER
 
 
 def planner_names() -> tuple[str, ...]:

@@ -55,10 +55,8 @@ class VehicleSection:
 
 @dataclass(frozen=True, slots=True)
 class PlannerSection:
-    #: a planner of planner.registry. Default acs-vf: it holds the band in every flight
-    #: measured, orbiting the target (the view sweeps 360°); side-vf keeps the band and
-    #: one viewing side in every simulation of the standard suite (seeds 0-2), and is
-    #: flown when a side is asked for without a name (planner.registry.side_default);
+    #: a planner of planner.registry. Default side-vf: it keeps the band and one viewing
+    #: side (`side`); acs-vf holds the band orbiting the target (the view sweeps 360°);
     #: ctppa is the paper's; ctppa-plus, lgvf, mpc: the others measured
     name: str = _f(DEFAULT_PLANNER, choices=planner_names())
     #: the viewing side (planner.side), for a planner that keeps one (side-vf): auto (the

@@ -56,8 +56,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src.add_argument("--target-track", metavar="FILE",
                      help="simulated target track: CSV t_s,east_m,north_m or GPX")
     p.add_argument("--planner", choices=planner_names(),
-                   help="planner (default: from the configuration, acs-vf; side-vf when a "
-                        "viewing side is asked for)")
+                   help="planner (default: from the configuration, side-vf, which keeps "
+                        "the viewing side --side; acs-vf orbits the target)")
     p.add_argument("--side", metavar="SIDE",
                    help="viewing side (default: from the configuration, auto: the side where "
                         "the UAV first reaches the band): a compass point or azimuth with an "

@@ -6,7 +6,7 @@ import argparse
 import math
 
 from planner.models import PROFILES
-from planner.registry import DEFAULT_PLANNER, SIDE_PLANNER, planner_names, side_default
+from planner.registry import DEFAULT_PLANNER, planner_names, side_default
 from planner.scenarios import ALL_SCENARIOS
 from t3p_mission.jsonout import print_json
 from t3p_mission.outputs import prepare, wrote
@@ -24,8 +24,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     src.add_argument("--target-track", metavar="FILE",
                      help="recorded target track: CSV with header t_s,east_m,north_m, or GPX")
     p.add_argument("--planner", choices=planner_names(),
-                   help=f"planner (default, as fly: {DEFAULT_PLANNER}, or {SIDE_PLANNER} when "
-                        f"a viewing side is asked for; ctppa is the paper's)")
+                   help=f"planner (default, as fly: {DEFAULT_PLANNER}, which keeps the viewing "
+                        f"side --side; ctppa is the paper's)")
     p.add_argument("--side", default="auto", metavar="SIDE",
                    help="viewing side, for a planner that keeps one (side-vf): auto (default: "
                         "the side where the UAV first reaches the band), a compass point or "

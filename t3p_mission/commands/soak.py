@@ -1,7 +1,7 @@
 """`soak`: the endurance runs of issue 7, with memory measured through each.
 
 - a pure simulation of --sim-hours simulated hours (default 2) against a seeded random-
-  manoeuvre target, for each --planner (default: acs-vf and ctppa; `all` for every
+  manoeuvre target, for each --planner (default: side-vf and ctppa; `all` for every
   planner), in the bounded-memory mode (no per-step traces);
 - a simulated flight of --flight-minutes (default 10) through the real MAVSDK with the
   built-in vehicle and the synthetic camera (the first --planner, or the configuration's).

@@ -18,6 +18,7 @@ import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
+from planner.registry import DEFAULT_PLANNER
 from t3p_mission.recording import read_recording
 from t3p_mission.replay import replay
 from t3p_mission.simvehicle.vehicle import VehicleConfig
@@ -143,7 +144,7 @@ def test_the_quick_start_flight_follows_the_walker_in_band(flight):
     assert 19.0 < s["setpoint_rate_hz"] < 21.0
     rec = read_recording(path)
     assert len(rec.channel("control")) >= 0.95 * 60.0 * 20
-    assert rec.control_settings["planner"] == "acs-vf"
+    assert rec.control_settings["planner"] == DEFAULT_PLANNER == "side-vf"
     # by the recording's own truth: the range in band and the camera on the target
     truth = rec.channel("truth")
     tt = np.array([t for t, _ in truth])

@@ -17,6 +17,7 @@ from typing import Any
 
 import pytest
 
+from planner.registry import DEFAULT_PLANNER
 from t3p_mission.config import MissionConfig, config_from_dict
 from t3p_mission.mission.flight import FlightSpec, run_flight
 from t3p_mission.mission.runner import Mission
@@ -119,10 +120,10 @@ def in_band_after_acquisition(samples: list[Sample], d_min: float, d_max: float,
 @pytest.mark.slow    # CI flies the same 60 s flight through the CLI: test_foxglove_flight
 @pytest.mark.timeout(150)
 async def test_60s_flight_moving_target_stays_in_band(tmp_path: Path) -> None:
-    # the default planner (acs-vf). ctppa (the paper's planner) leaves the band in its
+    # the default planner (side-vf). ctppa (the paper's planner) leaves the band in its
     # first transfer on the simulated multicopter (92-93 % in band over 60 s measured)
     cfg = test_config(sim={"scenario": "straight"})
-    assert cfg.planner.name == "acs-vf"
+    assert cfg.planner.name == DEFAULT_PLANNER == "side-vf"
     f = await fly(cfg, 62.0, tmp_path)
     s = f.summary
     frac, n = in_band_after_acquisition(f.samples, 15.0, 45.0)
@@ -149,7 +150,7 @@ async def test_60s_flight_moving_target_stays_in_band(tmp_path: Path) -> None:
     # the recording holds every control step, replayable
     rec = read_recording(s["recording"])
     assert len(rec.channel("control")) >= 0.95 * 62.0 * 20
-    assert rec.control_settings["planner"] == "acs-vf"
+    assert rec.control_settings["planner"] == DEFAULT_PLANNER
 
 
 @pytest.mark.timeout(90)

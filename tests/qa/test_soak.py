@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from planner.registry import planner_names
+from planner.registry import DEFAULT_PLANNER, planner_names
 from t3p_mission.cli import main
 from t3p_mission.qa.soak import GROWTH_LIMIT_MB, SimSoakSpec, run_sim_soak
 
@@ -41,7 +41,8 @@ def assert_survived(r: dict) -> None:
 
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("planner", [
-    "acs-vf", pytest.param("ctppa", marks=pytest.mark.slow)])   # CI: the default (time)
+    DEFAULT_PLANNER, pytest.param("acs-vf", marks=pytest.mark.slow),
+    pytest.param("ctppa", marks=pytest.mark.slow)])   # CI: the default (time)
 def test_two_hour_soak_memory_flat(planner: str) -> None:
     # RSS and the allocator's block count (tracemalloc would make this 10-20x slower: its
     # traced size is checked on a shorter run below)

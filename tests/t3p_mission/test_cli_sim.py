@@ -102,8 +102,8 @@ def test_compare_seeds_and_side_columns(capsys, tmp_path):
     assert {"view.spread", "view.mean", "crs.spread", "u.max"} <= set(header), header
 
 
-@pytest.mark.parametrize("side, planner", [(None, "acs-vf"), ("sw", "side-vf"),
-                                            ("auto", "acs-vf")])
+@pytest.mark.parametrize("side, planner", [(None, "side-vf"), ("sw", "side-vf"),
+                                            ("auto", "side-vf")])
 def test_simulate_and_fly_share_their_defaults(capsys, side, planner):
     """One set of defaults: simulate flies what fly flies when neither is told; a side
     asked for, without a planner, flies the planner that keeps one."""
@@ -125,7 +125,8 @@ def test_simulate_and_fly_share_their_defaults(capsys, side, planner):
 def test_a_side_in_the_configuration_flies_side_vf():
     from t3p_mission.config import config_from_dict
     assert config_from_dict({"planner": {"side": "left"}}).planner.name == "side-vf"
-    assert config_from_dict({"planner": {"side": "auto"}}).planner.name == "acs-vf"
+    assert config_from_dict({"planner": {"side": "auto"}}).planner.name == "side-vf"
+    assert config_from_dict({"planner": {"name": "acs-vf"}}).planner.name == "acs-vf"
     with pytest.raises(Exception, match="planner lgvf cannot keep a viewing side"):
         config_from_dict({"planner": {"name": "lgvf", "side": "left"}})
 

@@ -153,7 +153,8 @@ def test_control_rate_range_property(rate: float) -> None:
 
 
 @pytest.mark.parametrize("planner, side, want", [
-    ({}, None, {}),                                        # the default: acs-vf, no side
+    ({}, None, {"side": "auto"}),                          # the default: side-vf, auto
+    ({"name": "acs-vf"}, None, {}),                        # a planner without a side
     ({}, "left", {"side": "left"}),                        # a side alone: side-vf
     ({"name": "side-vf"}, "sw±30", {"side": "az:225±30"}),
     ({"name": "side-vf"}, "left", {"side": "left"}),
