@@ -440,17 +440,8 @@ def _build(cls: type, data: Any, prefix: str) -> Any:
 
 def config_from_dict(data: dict) -> MissionConfig:
     """A checked `MissionConfig` from TOML-shaped data (see the module docstring). A
-    viewing side asked for without a planner named flies the planner that keeps one
-    (planner.registry.side_default)."""
-    sec = data.get("planner") if isinstance(data, dict) else None
-    if isinstance(sec, dict) and "name" not in sec and isinstance(sec.get("side"), str):
-        from planner.registry import side_default
-        try:
-            name = side_default(sec["side"])
-        except BadInputError:
-            name = None                 # refused below, naming planner.side
-        if name is not None:
-            data = {**data, "planner": {**sec, "name": name}}
+    viewing side asked for without a planner named flies the default, side-vf, which
+    keeps one."""
     cfg = _build(MissionConfig, data, "")
     _check_planner_params(cfg)
     return cfg

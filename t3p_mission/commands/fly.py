@@ -23,7 +23,7 @@ import shlex
 import sys
 
 from planner.models import PROFILES
-from planner.registry import DEFAULT_PLANNER, planner_names, side_default
+from planner.registry import planner_names
 from planner.scenarios import ALL_SCENARIOS
 from t3p_mission.config import load_config, with_overrides
 from t3p_mission.errors import BadInputError
@@ -127,9 +127,6 @@ def _config(args: argparse.Namespace):
         over.setdefault("planner", {})["name"] = args.planner
     if args.side:
         over.setdefault("planner", {})["side"] = args.side
-        if not args.planner and cfg.planner.name == DEFAULT_PLANNER:
-            # a side asked for, no planner named: the planner that keeps one
-            over["planner"]["name"] = side_default(args.side)
     if args.camera:
         over.setdefault("camera", {})["spec"] = args.camera
     if args.scenario:
