@@ -120,10 +120,10 @@ measured on cyclist and runner-fast (seeds 0-39):
   target starts, half as much range has been swept before the estimate shows it. Without
   it a runner leaving a light left the band in 18 of the 80 runs (out to 51 m).
 Runs below 0.99 in band: 46 of 80 before (worst 0.926, out to 71 m), 0 after (worst
-0.9963; seeds 40-59, held out, 0 of 40, all 1.000); view spread at most 65°. The walkers
-of the standard suite (0.5 m/s²) now start a chase in 31 of 240 runs, and straight-fast
-(0.7 v) in 23 of 40 (seeds 0-19, auto and `sw±25` sides); runs below 0.999 in band or
-over 100° of view there: 15 of 280 before, 9 after.
+0.9963; seeds 40-59, held out, 0 of 40, all 1.000); view spread at most 38° (seeds 0-9).
+The walkers of the standard suite (0.5 m/s²) now start a chase in 31 of 240 runs, and
+straight-fast (0.7 v) in 23 of 40 (seeds 0-19, auto and `sw±25` sides); runs below 0.999
+in band or over 100° of view there: 15 of 280 before, 9 after.
 A target faster than the UAV's top speed (its low-passed speed above max_speed_m_s, until
 below 0.95 of it; a fixed wing's constant airspeed) is reported (status.target_too_fast,
 target_too_fast_s the time in all): any vehicle then chases C at its top speed, the
