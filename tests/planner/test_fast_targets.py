@@ -15,9 +15,9 @@ from planner.scenarios import FAST_SCENARIOS, Leg, _integrate_legs
 from planner.simulation import SimConfig, run_simulation
 
 
-#: the planners that follow fast targets and report one too fast: fly's default and the
-#: one that keeps a viewing side
-FAST_PLANNERS = sorted({DEFAULT_PLANNER, SIDE_PLANNER})
+#: the planners that follow fast targets and report one too fast: fly's default (side-vf,
+#: the one that keeps a viewing side) and acs-vf, the default before it
+FAST_PLANNERS = sorted({DEFAULT_PLANNER, SIDE_PLANNER, "acs-vf"})
 
 
 def _run(profile, track, seed=0, planner=SIDE_PLANNER, params=None):
