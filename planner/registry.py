@@ -37,17 +37,8 @@ SIDE_PLANNERS: frozenset[str] = frozenset({"side-vf"})
 #: that (`--planner acs-vf`, or `--side around` with side-vf).
 DEFAULT_PLANNER = "side-vf"
 
-#: The planner flown when a viewing side is asked for and no planner is named (the
-#: default itself).
+#: The planner that keeps a viewing side (the default itself).
 SIDE_PLANNER = "side-vf"
-
-
-def side_default(side: str) -> str:
-    """The planner to fly for viewing side `side` when none is named: SIDE_PLANNER
-    (BadInputError for a side not understood)."""
-    from planner.side import parse_side
-    parse_side(side)
-    return SIDE_PLANNER
 
 
 def planner_names() -> tuple[str, ...]:

@@ -1,4 +1,4 @@
-"""`side-vf`: see the target from one side (ours; `fly` flies it when a side is asked for).
+"""`side-vf`: see the target from one side (ours; the default of `fly` and `simulate`).
 
 The paper's circles sit beside the target (eq. 11, corrected in DESIGN.md section 3), so
 the target is seen from one side; but they are re-planned as the target moves. Here the

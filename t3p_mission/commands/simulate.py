@@ -6,7 +6,7 @@ import argparse
 import math
 
 from planner.models import PROFILES
-from planner.registry import DEFAULT_PLANNER, planner_names, side_default
+from planner.registry import DEFAULT_PLANNER, planner_names
 from planner.scenarios import ALL_SCENARIOS
 from t3p_mission.jsonout import print_json
 from t3p_mission.outputs import prepare, wrote
@@ -55,7 +55,7 @@ def _fmt(v: object) -> str:
 def run(args: argparse.Namespace) -> int:
     from planner.registry import side_params
     if args.planner is None:
-        args.planner = side_default(args.side)  # BadInputError for a side not understood
+        args.planner = DEFAULT_PLANNER
     side_params(args.planner, args.side)        # BadInputError (exit 2) with the reason
     check_sim_duration(args.duration)
     case = Case(planner=args.planner, profile=args.profile, scenario=args.scenario,
